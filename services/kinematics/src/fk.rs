@@ -1,0 +1,234 @@
+//! Conventional forward kinematics, the geometric TCP Jacobian and control-point Jacobians
+//! for any serial chain (thesis eq. 4.5 for the frame products).
+
+use nalgebra::{Matrix3xX, Matrix6xX, Vector3};
+
+use crate::{Frame, Model};
+
+/// Why a kinematics call rejected its input.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum FkError {
+    /// `q` has the wrong number of entries.
+    #[error("expected {expected} joint values, got {got}")]
+    WrongLength {
+        /// The model's joint count.
+        expected: usize,
+        /// Values given.
+        got: usize,
+    },
+    /// A joint value is NaN or infinite.
+    #[error("q[{index}] = {value} is not finite")]
+    NonFinite {
+        /// Joint index (0-based).
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+}
+
+/// Caller-owned buffers for every kinematics algorithm of one [`Model`].
+///
+/// `Workspace::new` allocates once; no later call allocates. [`forward_kinematics`] fills the
+/// frames that every other call reads, so it must come first for each new `q`.
+#[derive(Clone, Debug)]
+pub struct Workspace {
+    pub(crate) q: Vec<f64>,
+    /// Frame of joint i before its rotation (its axis frame), in the base frame.
+    pub(crate) joint_frames: Vec<Frame>,
+    /// Frame of link i (after joint i's rotation), in the base frame.
+    pub(crate) link_frames: Vec<Frame>,
+    pub(crate) axes: Vec<Vector3<f64>>,
+    pub(crate) tcp: Frame,
+    pub(crate) jacobian: Matrix6xX<f64>,
+}
+
+impl Workspace {
+    /// Buffers sized for `model`.
+    #[must_use]
+    pub fn new(model: &Model) -> Self {
+        let n = model.dof();
+        Self {
+            q: vec![0.0; n],
+            joint_frames: vec![Frame::identity(); n],
+            link_frames: vec![Frame::identity(); n],
+            axes: vec![Vector3::zeros(); n],
+            tcp: Frame::identity(),
+            jacobian: Matrix6xX::zeros(n),
+        }
+    }
+
+    /// The configuration of the last [`forward_kinematics`] call.
+    #[must_use]
+    pub fn q(&self) -> &[f64] {
+        &self.q
+    }
+
+    /// TCP pose in the base frame (after [`forward_kinematics`]).
+    #[must_use]
+    pub fn tcp(&self) -> &Frame {
+        &self.tcp
+    }
+
+    /// Frame of link `i`, i.e. after joint `i` rotated (after [`forward_kinematics`]).
+    #[must_use]
+    pub fn link_frame(&self, i: usize) -> &Frame {
+        &self.link_frames[i]
+    }
+
+    /// A point on joint `i`'s axis, base frame (after [`forward_kinematics`]).
+    #[must_use]
+    pub fn axis_point(&self, i: usize) -> Vector3<f64> {
+        self.joint_frames[i].translation.vector
+    }
+
+    /// Unit direction of joint `i`'s axis, base frame (after [`forward_kinematics`]).
+    #[must_use]
+    pub fn axis_direction(&self, i: usize) -> Vector3<f64> {
+        self.axes[i]
+    }
+
+    /// The geometric TCP Jacobian (after [`tcp_jacobian`]): rows `[vx vy vz wx wy wz]`,
+    /// one column per joint, base frame.
+    #[must_use]
+    pub fn jacobian(&self) -> &Matrix6xX<f64> {
+        &self.jacobian
+    }
+}
+
+/// Checks `q` against the model, then runs [`forward_kinematics_unchecked`].
+pub fn forward_kinematics(model: &Model, ws: &mut Workspace, q: &[f64]) -> Result<(), FkError> {
+    check_q(model, q)?;
+    forward_kinematics_unchecked(model, ws, q);
+    Ok(())
+}
+
+/// Checks that `q` fits `model` and is finite.
+pub fn check_q(model: &Model, q: &[f64]) -> Result<(), FkError> {
+    if q.len() != model.dof() {
+        return Err(FkError::WrongLength {
+            expected: model.dof(),
+            got: q.len(),
+        });
+    }
+    if let Some((index, &value)) = q.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(FkError::NonFinite { index, value });
+    }
+    Ok(())
+}
+
+/// Every joint and link frame and the TCP pose for `q` (eq. 4.5: T = T1·T2···Tn).
+/// The real-time twin of [`forward_kinematics`]: `q` must fit (checked in debug builds).
+pub fn forward_kinematics_unchecked(model: &Model, ws: &mut Workspace, q: &[f64]) {
+    debug_assert_eq!(q.len(), model.dof());
+    ws.q.copy_from_slice(q);
+    chain_frames(model, q, model.dof(), ws);
+    ws.tcp = ws.link_frames[model.dof() - 1] * model.last_link_to_tcp();
+}
+
+/// Joint frames, link frames and axes of joints `0..upto` only (for solvers that fix the
+/// first joints before the last ones are known).
+pub(crate) fn chain_frames(model: &Model, q: &[f64], upto: usize, ws: &mut Workspace) {
+    let mut parent = *model.base();
+    for (i, joint) in model.joints().iter().enumerate().take(upto) {
+        let jf = parent * joint.origin;
+        let rot = nalgebra::Rotation3::from_axis_angle(&joint.axis, q[i]);
+        let lf = Frame::from_parts(jf.translation, jf.rotation * rot);
+        ws.axes[i] = jf.rotation * joint.axis.into_inner();
+        ws.joint_frames[i] = jf;
+        ws.link_frames[i] = lf;
+        parent = lf;
+    }
+}
+
+/// The geometric Jacobian of the TCP into the workspace: column i is
+/// `[z_i × (p_tcp − p_i); z_i]` (the conventional model the DLS-APF controller uses).
+/// Needs [`forward_kinematics`] first.
+pub fn tcp_jacobian(model: &Model, ws: &mut Workspace) {
+    let p = ws.tcp.translation.vector;
+    for i in 0..model.dof() {
+        let z = ws.axes[i];
+        let v = z.cross(&(p - ws.axis_point(i)));
+        let mut col = ws.jacobian.column_mut(i);
+        col.fixed_rows_mut::<3>(0).copy_from(&v);
+        col.fixed_rows_mut::<3>(3).copy_from(&z);
+    }
+}
+
+/// A point on a link: `fraction` of the way from joint `link`'s axis point to the next
+/// joint's axis point (to the TCP for the last link). 0-based link index.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControlPoint {
+    /// Link index: the point moves with joints `0..=link`.
+    pub link: usize,
+    /// Position along the link, 0 at its joint, 1 at the next joint (or the TCP).
+    pub fraction: f64,
+}
+
+/// Why a control point is not valid for a model.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ControlPointError {
+    /// The link index is past the last link.
+    #[error("control point link {link} does not exist (the model has links 0 to {last})")]
+    NoSuchLink {
+        /// Requested link.
+        link: usize,
+        /// Last valid index.
+        last: usize,
+    },
+    /// The fraction is outside [0, 1] or not finite.
+    #[error("control point fraction {fraction} must lie in [0, 1]")]
+    Fraction {
+        /// Requested fraction.
+        fraction: f64,
+    },
+}
+
+impl ControlPoint {
+    /// Checks the point against `model`.
+    pub fn validate(&self, model: &Model) -> Result<(), ControlPointError> {
+        if self.link >= model.dof() {
+            return Err(ControlPointError::NoSuchLink {
+                link: self.link,
+                last: model.dof() - 1,
+            });
+        }
+        if !(0.0..=1.0).contains(&self.fraction) {
+            return Err(ControlPointError::Fraction {
+                fraction: self.fraction,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Position (base frame) of a control point and its 3×n linear Jacobian into `jac`
+/// (columns after `cp.link` are zero: those joints do not move the point).
+/// Needs [`forward_kinematics`] first; `cp` must be valid for the model and `jac` must have
+/// `model.dof()` columns (checked in debug builds).
+pub fn control_point_jacobian(
+    model: &Model,
+    ws: &Workspace,
+    cp: ControlPoint,
+    jac: &mut Matrix3xX<f64>,
+) -> Vector3<f64> {
+    debug_assert!(cp.validate(model).is_ok());
+    debug_assert_eq!(jac.ncols(), model.dof());
+    let start = ws.axis_point(cp.link);
+    let end = if cp.link + 1 < model.dof() {
+        ws.axis_point(cp.link + 1)
+    } else {
+        ws.tcp.translation.vector
+    };
+    let p = start + (end - start) * cp.fraction;
+    for i in 0..model.dof() {
+        let col = if i <= cp.link {
+            ws.axes[i].cross(&(p - ws.axis_point(i)))
+        } else {
+            Vector3::zeros()
+        };
+        jac.column_mut(i).copy_from(&col);
+    }
+    p
+}

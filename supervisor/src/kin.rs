@@ -1,0 +1,584 @@
+//! `dapf kin`: forward and inverse kinematics, Jacobians and the singularity
+//! characterisation from the command line.
+//!
+//! One configuration comes from `--q`, or many from standard input, one JSON array per
+//! line; `ik` takes `--pose` or one pose object per line. With `--json` every input line
+//! gives one JSON object on standard output.
+
+use std::io::{BufRead, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand, ValueEnum};
+use dapf_kinematics as kin;
+use kin::{DecoupledModel, Frame, IkSolutions, Model, Workspace};
+use nalgebra::{Matrix3, Matrix6, Rotation3, Translation3, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// Arguments of `dapf kin`.
+#[derive(Args, Debug)]
+pub struct KinArgs {
+    #[command(subcommand)]
+    command: KinCommand,
+}
+
+#[derive(Subcommand, Debug)]
+enum KinCommand {
+    /// Forward kinematics: TCP pose and decoupling point.
+    Fk(PerConfig),
+    /// Inverse kinematics: every solution (up to 8) for a TCP pose.
+    Ik(IkArgs),
+    /// The decoupled or the conventional TCP Jacobian and its determinant.
+    Jacobian(JacobianArgs),
+    /// Singular factors f(q3), h(q2,q3), g(q5) and singularity distances.
+    Singularity(PerConfig),
+    /// The thesis's Tables 8.1–8.3: configurations on each singular set judged by both models.
+    SingularityStudy(StudyArgs),
+}
+
+#[derive(Args, Debug, Clone)]
+struct RobotArgs {
+    /// Built-in robot: ur3e, ur5e, ur10e, ur16e, supsi.
+    #[arg(long, default_value = "ur10e", conflicts_with = "urdf")]
+    robot: String,
+    /// Read the robot from a URDF file instead.
+    #[arg(long, value_name = "FILE")]
+    urdf: Option<PathBuf>,
+    /// Tip link of the URDF chain (default: tool0, else the only leaf).
+    #[arg(long, value_name = "LINK", requires = "urdf")]
+    tip: Option<String>,
+    /// TCP offset from the flange: x,y,z[,roll,pitch,yaw] in m and rad.
+    #[arg(long, value_name = "X,Y,Z[,R,P,Y]", value_parser = parse_numbers, allow_hyphen_values = true)]
+    tool: Option<Numbers>,
+    /// One JSON object per input line instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args, Debug)]
+struct PerConfig {
+    #[command(flatten)]
+    robot: RobotArgs,
+    /// Joint values in rad, comma-separated; without it, JSON arrays are read from stdin.
+    #[arg(long, value_name = "Q1,...,QN", value_parser = parse_numbers, allow_hyphen_values = true)]
+    q: Option<Numbers>,
+}
+
+#[derive(Args, Debug)]
+struct JacobianArgs {
+    #[command(flatten)]
+    config: PerConfig,
+    /// Which Jacobian: the decoupled model's (velocity of B) or the conventional TCP one.
+    #[arg(long, value_enum, default_value = "decoupled")]
+    model: JacobianModel,
+}
+
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq)]
+enum JacobianModel {
+    Decoupled,
+    Tcp,
+}
+
+#[derive(Args, Debug)]
+struct IkArgs {
+    #[command(flatten)]
+    robot: RobotArgs,
+    /// Target pose as JSON {"position":[x,y,z],"rotation":[[..],[..],[..]]}; without it,
+    /// one pose per line is read from stdin.
+    #[arg(long, value_name = "JSON")]
+    pose: Option<String>,
+}
+
+#[derive(Args, Debug)]
+struct StudyArgs {
+    #[command(flatten)]
+    robot: RobotArgs,
+    /// Configurations sampled on each singular set.
+    #[arg(long, default_value_t = 10_000)]
+    samples: usize,
+    /// Threshold: |det J| <= s0 counts as singular (the thesis's Ψ, eq. 2.7).
+    #[arg(long, default_value_t = 1e-4)]
+    s0: f64,
+    /// Seed of the sampler.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+/// A comma-separated list of finite numbers.
+#[derive(Debug, Clone)]
+struct Numbers(Vec<f64>);
+
+fn parse_numbers(s: &str) -> Result<Numbers, String> {
+    s.split(',')
+        .map(|t| {
+            let t = t.trim();
+            let v: f64 = t.parse().map_err(|_| format!("'{t}' is not a number"))?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(format!("'{t}' is not finite"))
+            }
+        })
+        .collect::<Result<_, _>>()
+        .map(Numbers)
+}
+
+/// The resolved robot: model, its decoupled model when it is UR-type.
+struct Robot {
+    model: Model,
+    decoupled: std::result::Result<DecoupledModel, kin::DecoupleError>,
+}
+
+impl Robot {
+    fn load(args: &RobotArgs) -> Result<Self> {
+        let mut model = match &args.urdf {
+            Some(path) => Model::from_urdf_file(path, args.tip.as_deref())?,
+            None => kin::builtin(&args.robot)?,
+        };
+        if let Some(Numbers(t)) = &args.tool {
+            let (xyz, rpy) = match t.len() {
+                3 => ([t[0], t[1], t[2]], [0.0; 3]),
+                6 => ([t[0], t[1], t[2]], [t[3], t[4], t[5]]),
+                n => bail!("--tool: expected 3 or 6 numbers, got {n}"),
+            };
+            model = model.with_tool(Frame::from_parts(
+                Translation3::new(xyz[0], xyz[1], xyz[2]),
+                Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+            ));
+        }
+        let decoupled = DecoupledModel::new(&model);
+        Ok(Self { model, decoupled })
+    }
+
+    fn decoupled(&self, what: &str) -> Result<&DecoupledModel> {
+        self.decoupled.as_ref().map_err(|e| {
+            anyhow::anyhow!(
+                "{what} needs the decoupled model of '{}': {e}",
+                self.model.name()
+            )
+        })
+    }
+
+    fn check_q(&self, q: &[f64], source: &str) -> Result<()> {
+        kin::check_q(&self.model, q)
+            .with_context(|| format!("{source}: joint values for {}", self.model.name()))
+    }
+}
+
+/// Runs `dapf kin`.
+pub fn run(args: KinArgs) -> Result<ExitCode> {
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let code = match args.command {
+        KinCommand::Fk(a) => per_config(&a, &mut out, fk)?,
+        KinCommand::Singularity(a) => per_config(&a, &mut out, singularity)?,
+        KinCommand::Jacobian(a) => {
+            let model = a.model;
+            per_config(&a.config, &mut out, move |r, ws, q, json, o| {
+                jacobian(r, ws, q, json, model, o)
+            })?
+        }
+        KinCommand::Ik(a) => ik(&a, &mut out)?,
+        KinCommand::SingularityStudy(a) => study(&a, &mut out)?,
+    };
+    out.flush()?;
+    Ok(code)
+}
+
+type Step<'a> = dyn FnMut(&Robot, &mut Workspace, &[f64], bool, &mut dyn Write) -> Result<()> + 'a;
+
+fn per_config(
+    args: &PerConfig,
+    out: &mut dyn Write,
+    mut step: impl FnMut(&Robot, &mut Workspace, &[f64], bool, &mut dyn Write) -> Result<()>,
+) -> Result<ExitCode> {
+    let robot = Robot::load(&args.robot)?;
+    let mut ws = Workspace::new(&robot.model);
+    let json = args.robot.json;
+    let step: &mut Step = &mut step;
+    match &args.q {
+        Some(Numbers(q)) => {
+            robot.check_q(q, "--q")?;
+            step(&robot, &mut ws, q, json, out)?;
+        }
+        None => {
+            for (n, line) in std::io::stdin().lock().lines().enumerate() {
+                let line = line.context("reading stdin")?;
+                if line.trim().is_empty() {
+                    continue;
+                }
+                let source = format!("stdin line {}", n + 1);
+                let q: Vec<f64> = serde_json::from_str(&line)
+                    .with_context(|| format!("{source}: expected a JSON array of joint values"))?;
+                robot.check_q(&q, &source)?;
+                step(&robot, &mut ws, &q, json, out)?;
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+#[derive(Serialize, Deserialize, Debug, Clone, Copy)]
+struct PoseJson {
+    position: [f64; 3],
+    rotation: [[f64; 3]; 3],
+}
+
+impl PoseJson {
+    fn from_frame(f: &Frame) -> Self {
+        let r = f.rotation.matrix();
+        let t = f.translation.vector;
+        Self {
+            position: [t.x, t.y, t.z],
+            rotation: std::array::from_fn(|i| std::array::from_fn(|j| r[(i, j)])),
+        }
+    }
+
+    fn to_frame(self) -> Frame {
+        let r = Matrix3::from_fn(|i, j| self.rotation[i][j]);
+        Frame::from_parts(
+            Translation3::from(Vector3::from(self.position)),
+            Rotation3::from_matrix_unchecked(r),
+        )
+    }
+}
+
+fn v3(v: &Vector3<f64>) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+fn fmt_vec(v: &[f64]) -> String {
+    let parts: Vec<String> = v.iter().map(|x| format!("{x:9.5}")).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+fn fk(robot: &Robot, ws: &mut Workspace, q: &[f64], json: bool, out: &mut dyn Write) -> Result<()> {
+    kin::forward_kinematics_unchecked(&robot.model, ws, q);
+    let tcp = PoseJson::from_frame(ws.tcp());
+    let b = robot
+        .decoupled
+        .as_ref()
+        .ok()
+        .map(|d| v3(&d.decoupling_point(ws)));
+    if json {
+        #[derive(Serialize)]
+        struct Fk<'a> {
+            q: &'a [f64],
+            tcp: PoseJson,
+            decoupling_point: Option<[f64; 3]>,
+        }
+        let line = serde_json::to_string(&Fk {
+            q,
+            tcp,
+            decoupling_point: b,
+        })?;
+        writeln!(out, "{line}")?;
+    } else {
+        let rpy = kin::roll_pitch_yaw(&ws.tcp().rotation);
+        writeln!(out, "q          {} rad", fmt_vec(q))?;
+        writeln!(out, "tcp        {} m", fmt_vec(&tcp.position))?;
+        for (i, row) in tcp.rotation.iter().enumerate() {
+            let label = if i == 0 { "rotation" } else { "" };
+            writeln!(out, "{label:10} {}", fmt_vec(row))?;
+        }
+        writeln!(out, "rpy (ZYX)  {} rad", fmt_vec(&rpy))?;
+        match (&robot.decoupled, b) {
+            (Ok(d), Some(b)) => writeln!(
+                out,
+                "B          {} m   |BE| = {:.5} m, beta = {:.5} rad",
+                fmt_vec(&b),
+                d.be_m(),
+                d.beta_rad()
+            )?,
+            (Err(e), _) => writeln!(out, "B          none: {e}")?,
+            (Ok(_), None) => {}
+        }
+    }
+    Ok(())
+}
+
+fn jacobian(
+    robot: &Robot,
+    ws: &mut Workspace,
+    q: &[f64],
+    json: bool,
+    which: JacobianModel,
+    out: &mut dyn Write,
+) -> Result<()> {
+    kin::forward_kinematics_unchecked(&robot.model, ws, q);
+    let n = robot.model.dof();
+    let (rows, det, extra): (Vec<Vec<f64>>, Option<f64>, Option<kin::DecoupledDet>) = match which {
+        JacobianModel::Decoupled => {
+            let d = robot.decoupled("the decoupled Jacobian")?;
+            let mut j = Matrix6::zeros();
+            let det = d.jacobian(ws, &mut j);
+            let rows = (0..6)
+                .map(|r| (0..6).map(|c| j[(r, c)]).collect())
+                .collect();
+            (rows, Some(det.det()), Some(det))
+        }
+        JacobianModel::Tcp => {
+            kin::tcp_jacobian(&robot.model, ws);
+            let j = ws.jacobian();
+            let rows = (0..6)
+                .map(|r| (0..n).map(|c| j[(r, c)]).collect())
+                .collect();
+            let det = (n == 6).then(|| Matrix6::from_iterator(j.iter().copied()).determinant());
+            (rows, det, None)
+        }
+    };
+    let model = match which {
+        JacobianModel::Decoupled => "decoupled",
+        JacobianModel::Tcp => "tcp",
+    };
+    if json {
+        #[derive(Serialize)]
+        struct Jac<'a> {
+            q: &'a [f64],
+            model: &'static str,
+            matrix: Vec<Vec<f64>>,
+            det: Option<f64>,
+        }
+        let line = serde_json::to_string(&Jac {
+            q,
+            model,
+            matrix: rows,
+            det,
+        })?;
+        writeln!(out, "{line}")?;
+    } else {
+        writeln!(out, "q     {} rad", fmt_vec(q))?;
+        let what = if which == JacobianModel::Decoupled {
+            "rows [vB; wE], base frame"
+        } else {
+            "rows [v; w] of the TCP, base frame"
+        };
+        writeln!(out, "J ({model}, {what})")?;
+        for (label, row) in ["vx", "vy", "vz", "wx", "wy", "wz"].iter().zip(&rows) {
+            writeln!(out, "  {label} {}", fmt_vec(row))?;
+        }
+        match (det, extra) {
+            (Some(d), Some(x)) => writeln!(
+                out,
+                "det   {d:.6e} = |J11| {:.6e} x |J22| {:.6e}",
+                x.det_j11, x.det_j22
+            )?,
+            (Some(d), None) => writeln!(out, "det   {d:.6e}")?,
+            (None, _) => writeln!(out, "det   none ({n} joints: the Jacobian is not square)")?,
+        }
+    }
+    Ok(())
+}
+
+fn singularity(
+    robot: &Robot,
+    ws: &mut Workspace,
+    q: &[f64],
+    json: bool,
+    out: &mut dyn Write,
+) -> Result<()> {
+    let d = robot.decoupled("the singularity characterisation")?;
+    kin::forward_kinematics_unchecked(&robot.model, ws, q);
+    let s = d.singularity(ws);
+    if json {
+        #[derive(Serialize)]
+        struct Factors {
+            f_q3: f64,
+            h_q2q3: f64,
+            g_q5: f64,
+        }
+        #[derive(Serialize)]
+        struct Sing<'a> {
+            q: &'a [f64],
+            factors: Factors,
+            d_sing: [f64; 6],
+            det_j11: f64,
+            det_j22: f64,
+        }
+        let line = serde_json::to_string(&Sing {
+            q,
+            factors: Factors {
+                f_q3: s.f_q3,
+                h_q2q3: s.h_q2q3,
+                g_q5: s.g_q5,
+            },
+            d_sing: s.d_sing,
+            det_j11: s.det_j11,
+            det_j22: s.det_j22,
+        })?;
+        writeln!(out, "{line}")?;
+    } else {
+        writeln!(out, "q        {} rad", fmt_vec(q))?;
+        writeln!(out, "f(q3)    {:+.6}   (elbow; 0 = singular)", s.f_q3)?;
+        writeln!(
+            out,
+            "h(q2,q3) {:+.6} m (shoulder, amplitude {:.6} m; 0 = singular)",
+            s.h_q2q3, s.h_amplitude_m
+        )?;
+        writeln!(out, "g(q5)    {:+.6}   (wrist; 0 = singular)", s.g_q5)?;
+        writeln!(
+            out,
+            "d_sing   {}   (1 = on the singular set)",
+            fmt_vec(&s.d_sing)
+        )?;
+        writeln!(
+            out,
+            "|J|      {:.6e} = |J11| {:.6e} x |J22| {:.6e}",
+            s.det_j11 * s.det_j22,
+            s.det_j11,
+            s.det_j22
+        )?;
+    }
+    Ok(())
+}
+
+fn ik(args: &IkArgs, out: &mut dyn Write) -> Result<ExitCode> {
+    let robot = Robot::load(&args.robot)?;
+    let d = robot.decoupled("the closed-form IK")?;
+    let mut ws = Workspace::new(&robot.model);
+    let mut sols = IkSolutions::new();
+    let mut all_solved = true;
+    let mut solve = |pose: PoseJson, out: &mut dyn Write| -> Result<()> {
+        let result = d.inverse_kinematics(&robot.model, &mut ws, &pose.to_frame(), &mut sols);
+        let error = result.err().map(|e| e.to_string());
+        all_solved &= error.is_none();
+        if args.robot.json {
+            #[derive(Serialize)]
+            struct Ik<'a> {
+                pose: PoseJson,
+                solutions: &'a [[f64; 6]],
+                #[serde(skip_serializing_if = "Option::is_none")]
+                error: Option<String>,
+            }
+            let line = serde_json::to_string(&Ik {
+                pose,
+                solutions: sols.as_slice(),
+                error,
+            })?;
+            writeln!(out, "{line}")?;
+        } else {
+            writeln!(out, "pose     {} m", fmt_vec(&pose.position))?;
+            match error {
+                Some(e) => writeln!(out, "  {e}")?,
+                None => {
+                    for (i, s) in sols.as_slice().iter().enumerate() {
+                        writeln!(out, "  {}  {} rad", i + 1, fmt_vec(s))?;
+                    }
+                }
+            }
+        }
+        Ok(())
+    };
+    let parse = |text: &str, source: &str| -> Result<PoseJson> {
+        let p: PoseJson = serde_json::from_str(text).with_context(|| {
+            format!(
+                "{source}: expected {{\"position\":[x,y,z],\"rotation\":[[r11,r12,r13],[..],[..]]}}"
+            )
+        })?;
+        Ok(p)
+    };
+    match &args.pose {
+        Some(text) => solve(parse(text, "--pose")?, out)?,
+        None => {
+            for (n, line) in std::io::stdin().lock().lines().enumerate() {
+                let line = line.context("reading stdin")?;
+                if line.trim().is_empty() {
+                    continue;
+                }
+                solve(parse(&line, &format!("stdin line {}", n + 1))?, out)?;
+            }
+        }
+    }
+    Ok(if all_solved {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+fn study(args: &StudyArgs, out: &mut dyn Write) -> Result<ExitCode> {
+    let robot = Robot::load(&args.robot)?;
+    let d = robot.decoupled("the singularity study")?;
+    let cfg = kin::StudyConfig {
+        samples: args.samples,
+        s0: args.s0,
+        seed: args.seed,
+    };
+    let r = kin::singularity_study(&robot.model, d, &cfg)?;
+    if args.robot.json {
+        #[derive(Serialize)]
+        struct Stats {
+            singular_pct: f64,
+            mean: f64,
+            std: f64,
+            max: f64,
+            min: f64,
+        }
+        #[derive(Serialize)]
+        struct Set {
+            decoupled: Stats,
+            tcp: Stats,
+        }
+        #[derive(Serialize)]
+        struct Sets {
+            f: Set,
+            g: Set,
+            h: Set,
+        }
+        #[derive(Serialize)]
+        struct Study {
+            s0: f64,
+            samples: usize,
+            sets: Sets,
+        }
+        let stats = |s: &kin::DetStats| Stats {
+            singular_pct: s.singular_pct,
+            mean: s.mean,
+            std: s.std,
+            max: s.max,
+            min: s.min,
+        };
+        let set = |s: &kin::SetStudy| Set {
+            decoupled: stats(&s.decoupled),
+            tcp: stats(&s.tcp),
+        };
+        let line = serde_json::to_string(&Study {
+            s0: r.s0,
+            samples: r.samples,
+            sets: Sets {
+                f: set(&r.f),
+                g: set(&r.g),
+                h: set(&r.h),
+            },
+        })?;
+        writeln!(out, "{line}")?;
+    } else {
+        writeln!(
+            out,
+            "singularity study of {}: {} samples per set, singular when |det J| <= {:e}",
+            robot.model.name(),
+            r.samples,
+            r.s0
+        )?;
+        writeln!(
+            out,
+            "{:<22} {:<10} {:>10} {:>11} {:>11} {:>11} {:>11}",
+            "set", "model", "singular%", "mean", "std", "max", "min"
+        )?;
+        for (name, s) in [
+            ("f(q3) (Table 8.1)", &r.f),
+            ("g(q5) (Table 8.2)", &r.g),
+            ("h(q2,q3) (Table 8.3)", &r.h),
+        ] {
+            for (model, st) in [("decoupled", &s.decoupled), ("tcp", &s.tcp)] {
+                writeln!(
+                    out,
+                    "{name:<22} {model:<10} {:>10.2} {:>11.3e} {:>11.3e} {:>11.3e} {:>11.3e}",
+                    st.singular_pct, st.mean, st.std, st.max, st.min
+                )?;
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,343 @@
+//! `dapf kin` as a user runs it: the real binary, its JSON shapes, its errors, and every
+//! example in the README.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+use serde_json::Value;
+
+fn dapf() -> &'static str {
+    env!("CARGO_BIN_EXE_dapf")
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn run(args: &[&str], stdin: &str) -> Output {
+    let mut child = Command::new(dapf())
+        .args(args)
+        .current_dir(root())
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn dapf");
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.as_bytes())
+        .unwrap();
+    child.wait_with_output().unwrap()
+}
+
+fn json_lines(out: &Output) -> Vec<Value> {
+    assert!(
+        out.status.success(),
+        "exit {:?}: {}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout.clone())
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("one JSON object per line"))
+        .collect()
+}
+
+fn numbers(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+const Q: &str = "0.3,-1.2,1.4,-1.0,1.2,0.5";
+
+#[test]
+fn fk_json_shape_and_stdin_batch() {
+    let one = json_lines(&run(&["kin", "fk", "--json", "--q", Q], ""));
+    assert_eq!(one.len(), 1);
+    let o = &one[0];
+    assert_eq!(numbers(&o["q"]), vec![0.3, -1.2, 1.4, -1.0, 1.2, 0.5]);
+    assert_eq!(numbers(&o["tcp"]["position"]).len(), 3);
+    let rot = o["tcp"]["rotation"].as_array().unwrap();
+    assert_eq!(rot.len(), 3);
+    assert!(rot.iter().all(|r| numbers(r).len() == 3));
+    assert_eq!(numbers(&o["decoupling_point"]).len(), 3);
+    let batch = json_lines(&run(
+        &["kin", "fk", "--json"],
+        "[0.3,-1.2,1.4,-1.0,1.2,0.5]\n\n[0,0,0,0,0,0]\n[1,1,1,1,1,1]\n",
+    ));
+    assert_eq!(batch.len(), 3, "one object per non-empty input line");
+    assert_eq!(batch[0], one[0]);
+    // q = 0: the pendant's zero pose.
+    let p = numbers(&batch[1]["tcp"]["position"]);
+    for (a, b) in p.iter().zip([-1.18425, -0.2907, 0.06085]) {
+        assert!((a - b).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn ik_round_trips_through_fk() {
+    let fk = json_lines(&run(&["kin", "fk", "--json", "--q", Q], ""));
+    let pose = serde_json::json!({
+        "position": fk[0]["tcp"]["position"],
+        "rotation": fk[0]["tcp"]["rotation"],
+    });
+    let ik = json_lines(&run(&["kin", "ik", "--json"], &format!("{pose}\n")));
+    let sols = ik[0]["solutions"].as_array().unwrap();
+    assert_eq!(sols.len(), 8);
+    let input: String = sols.iter().map(|s| format!("{s}\n")).collect();
+    for back in json_lines(&run(&["kin", "fk", "--json"], &input)) {
+        let (p, q) = (
+            numbers(&back["tcp"]["position"]),
+            numbers(&pose["position"]),
+        );
+        assert!(p.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-9));
+    }
+}
+
+#[test]
+fn jacobian_and_singularity_shapes() {
+    for model in ["decoupled", "tcp"] {
+        let j = json_lines(&run(
+            &["kin", "jacobian", "--json", "--model", model, "--q", Q],
+            "",
+        ));
+        assert_eq!(j[0]["model"], model);
+        let m = j[0]["matrix"].as_array().unwrap();
+        assert_eq!(m.len(), 6);
+        assert!(m.iter().all(|r| numbers(r).len() == 6));
+        assert!(j[0]["det"].as_f64().unwrap().is_finite());
+        if model == "decoupled" {
+            // J12 = 0: the wrist joints do not move B.
+            for r in &m[..3] {
+                assert_eq!(&numbers(r)[3..], &[0.0, 0.0, 0.0]);
+            }
+        }
+    }
+    let s = json_lines(&run(&["kin", "singularity", "--json", "--q", Q], ""));
+    let s = &s[0];
+    for k in ["f_q3", "h_q2q3", "g_q5"] {
+        assert!(s["factors"][k].as_f64().is_some(), "{k}");
+    }
+    assert_eq!(numbers(&s["d_sing"]).len(), 6);
+    let det = s["det_j11"].as_f64().unwrap() * s["det_j22"].as_f64().unwrap();
+    let j = json_lines(&run(&["kin", "jacobian", "--json", "--q", Q], ""));
+    assert!((det - j[0]["det"].as_f64().unwrap()).abs() < 1e-12);
+}
+
+#[test]
+fn study_json_shape() {
+    let r = json_lines(&run(
+        &[
+            "kin",
+            "singularity-study",
+            "--json",
+            "--samples",
+            "500",
+            "--seed",
+            "3",
+        ],
+        "",
+    ));
+    let r = &r[0];
+    assert_eq!(r["samples"], 500);
+    assert_eq!(r["s0"].as_f64(), Some(1e-4));
+    for set in ["f", "g", "h"] {
+        for model in ["decoupled", "tcp"] {
+            for k in ["singular_pct", "mean", "std", "max", "min"] {
+                assert!(
+                    r["sets"][set][model][k].as_f64().is_some(),
+                    "{set} {model} {k}"
+                );
+            }
+        }
+        assert_eq!(
+            r["sets"][set]["decoupled"]["singular_pct"].as_f64(),
+            Some(100.0)
+        );
+    }
+}
+
+#[test]
+fn urdf_file_and_builtin_agree() {
+    let a = json_lines(&run(&["kin", "fk", "--json", "--q", Q], ""));
+    let b = json_lines(&run(
+        &[
+            "kin",
+            "fk",
+            "--json",
+            "--urdf",
+            "config/robots/ur10e.urdf",
+            "--q",
+            Q,
+        ],
+        "",
+    ));
+    let (pa, pb) = (
+        numbers(&a[0]["tcp"]["position"]),
+        numbers(&b[0]["tcp"]["position"]),
+    );
+    assert!(pa.iter().zip(&pb).all(|(x, y)| (x - y).abs() < 1e-9));
+}
+
+#[test]
+fn tool_offset_moves_the_tcp_along_the_flange_axis() {
+    let a = json_lines(&run(&["kin", "fk", "--json", "--q", Q], ""));
+    let b = json_lines(&run(
+        &["kin", "fk", "--json", "--tool", "0,0,0.1", "--q", Q],
+        "",
+    ));
+    let (pa, pb) = (
+        numbers(&a[0]["tcp"]["position"]),
+        numbers(&b[0]["tcp"]["position"]),
+    );
+    let z: Vec<f64> = a[0]["tcp"]["rotation"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| numbers(r)[2])
+        .collect();
+    for i in 0..3 {
+        assert!((pb[i] - pa[i] - 0.1 * z[i]).abs() < 1e-12);
+    }
+}
+
+fn fails(args: &[&str], stdin: &str, code: i32, message: &str) {
+    let out = run(args, stdin);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(code), "{args:?}: {err}");
+    assert!(err.contains(message), "{args:?}: '{err}' lacks '{message}'");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn bad_input_gives_clear_errors() {
+    fails(
+        &["kin", "fk", "--q", "1,2"],
+        "",
+        2,
+        "expected 6 joint values, got 2",
+    );
+    fails(&["kin", "fk", "--q", "1,2,x"], "", 2, "'x' is not a number");
+    fails(
+        &["kin", "fk"],
+        "[0,0,0,0,0,0]\n[1,2,3]\n",
+        2,
+        "stdin line 2",
+    );
+    fails(
+        &["kin", "fk"],
+        "not json\n",
+        2,
+        "stdin line 1: expected a JSON array",
+    );
+    fails(
+        &["kin", "fk", "--robot", "ur99", "--q", Q],
+        "",
+        2,
+        "unknown robot 'ur99'",
+    );
+    fails(
+        &["kin", "fk", "--urdf", "/nonexistent.urdf", "--q", Q],
+        "",
+        2,
+        "/nonexistent.urdf",
+    );
+    fails(&["kin", "ik", "--pose", "{}"], "", 2, "--pose: expected");
+    fails(
+        &[
+            "kin",
+            "ik",
+            "--pose",
+            r#"{"position":[0.5,0,0.5],"rotation":[[1,1,0],[0,1,0],[0,0,1]]}"#,
+        ],
+        "",
+        1,
+        "",
+    );
+    // An unreachable pose: exit 1, the line still printed with its reason.
+    let out = run(
+        &["kin", "ik", "--json"],
+        "{\"position\":[3,0,0],\"rotation\":[[1,0,0],[0,1,0],[0,0,1]]}\n",
+    );
+    assert_eq!(out.status.code(), Some(1));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["solutions"].as_array().unwrap().len(), 0);
+    assert!(v["error"].as_str().unwrap().contains("unreachable"));
+}
+
+/// Compares two outputs token by token, numbers within a relative 1e-6 (absolute 1e-12),
+/// so round-off in the last digits of 1e-17-sized determinants does not fail the test.
+fn same_output(expected: &str, got: &str) -> bool {
+    let (e, g): (Vec<&str>, Vec<&str>) = (
+        expected.split_whitespace().collect(),
+        got.split_whitespace().collect(),
+    );
+    e.len() == g.len()
+        && e.iter().zip(&g).all(|(a, b)| {
+            let strip = |s: &str| s.trim_matches(|c| "[],".contains(c)).to_string();
+            match (strip(a).parse::<f64>(), strip(b).parse::<f64>()) {
+                (Ok(x), Ok(y)) => (x - y).abs() <= 1e-12 + 1e-6 * x.abs().max(y.abs()),
+                _ => a == b,
+            }
+        })
+}
+
+#[test]
+fn readme_examples_run_as_shown() {
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let bin_dir = Path::new(dapf()).parent().unwrap();
+    let path = format!("{}:{}", bin_dir.display(), std::env::var("PATH").unwrap());
+    let mut examples = 0;
+    let mut in_block = false;
+    let mut current: Option<(String, String)> = None;
+    let check = |cmd: &str, expected: &str| {
+        let out = Command::new("sh")
+            .arg("-c")
+            .arg(cmd)
+            .current_dir(root())
+            .env("PATH", &path)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "README: `{cmd}` failed: {:?}", out);
+        let got = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            same_output(expected, &got),
+            "README: `{cmd}`\n--- shown:\n{expected}\n--- got:\n{got}"
+        );
+    };
+    for line in readme.lines() {
+        if line.starts_with("```console") {
+            in_block = true;
+            continue;
+        }
+        if in_block && line.starts_with("```") {
+            in_block = false;
+            if let Some((c, e)) = current.take() {
+                check(&c, &e);
+                examples += 1;
+            }
+            continue;
+        }
+        if !in_block {
+            continue;
+        }
+        if let Some(cmd) = line.strip_prefix("$ ") {
+            if let Some((c, e)) = current.take() {
+                check(&c, &e);
+                examples += 1;
+            }
+            current = Some((cmd.to_string(), String::new()));
+        } else if let Some((_, e)) = current.as_mut() {
+            e.push_str(line);
+            e.push('\n');
+        }
+    }
+    assert!(examples >= 5, "found only {examples} README examples");
+}

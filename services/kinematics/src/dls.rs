@@ -75,8 +75,8 @@ impl Wdls {
         debug_assert_eq!(q_dot.len(), n);
         let sx = Vector6::from_fn(|r, _| weights_x[r].sqrt());
         let mut a = Matrix6::zeros();
-        for c in 0..n {
-            let sq = weights_q[c].sqrt();
+        for (c, wq) in weights_q.iter().enumerate() {
+            let sq = wq.sqrt();
             let mut col = self.weighted.column_mut(c);
             col.copy_from(&j.column(c).component_mul(&sx));
             col /= sq;

@@ -1,0 +1,132 @@
+//! # dapf-ipc-types
+//!
+//! The zero-copy wire types of dapf, the multi-process runtime of the d-APF controller,
+//! and the names and capacities of the iceoryx2 services that carry them.
+//!
+//! Every type here is `#[repr(C)]`, `Copy` and fixed-size, holds no pointers, and derives
+//! iceoryx2's `ZeroCopySend` with an explicit type name that includes the schema version
+//! (`"dapf::JointState/v1"`, see [`SCHEMA_VERSION`]). iceoryx2 refuses to connect a
+//! process to a service whose type name, size or alignment differs, so two builds with
+//! different layouts cannot exchange garbage.
+//!
+//! | type | service | written by |
+//! |---|---|---|
+//! | [`FrameHeader`] + `[u16]` depth | `camera/depth`, `scene/obstacles`, `scene/workpieces` | camera, segmentation |
+//! | [`FrameHeader`] + `[u8]` BGR8 | `camera/color` | camera |
+//! | [`JointState`] | `robot/joint_state` | driver |
+//! | [`ApfCommand`] | `apf/command` | apf |
+//! | [`LiveConfig`] | `config/live` | supervisor |
+//! | [`Health`] | `health/<name>` | every process, 10 Hz |
+//!
+//! Each message starts with a [`SampleHeader`]: its own `seq` and `CLOCK_MONOTONIC`
+//! stamp and those of the input it was computed from, so latency can be traced end to
+//! end. Frames put their metadata — intrinsics ([`CameraIntrinsics`]), camera [`Pose`] in
+//! the robot base frame, depth scale, [`FrameEncoding`] — in a [`FrameHeader`] that
+//! iceoryx2 carries as the *user header* of a slice payload, so a frame is written once
+//! into shared memory and never copied.
+//!
+//! Enum-like fields are stored as `u32` (an out-of-range discriminant in shared memory
+//! would be undefined behaviour as a Rust enum) and read through methods that return the
+//! typed [`FrameEncoding`], [`ProcessState`] or [`ControllerKind`]. Padding is explicit
+//! (`reserved` fields, which must be 0), so every byte of a sample is defined.
+//!
+//! ## Validation
+//!
+//! Shared memory is written by another process, so a reader trusts nothing: every message
+//! type has `validate()`, and frames have [`validate_depth_frame`] and
+//! [`validate_color_frame`], which reject NaN, infinities, out-of-range values, unknown
+//! discriminants, data in unused joint slots and malformed text with a
+//! [`ValidationError`] that names the field, the value and the allowed range.
+//! A reader drops a rejected sample and counts it in [`Health::rejected_samples`].
+//!
+//! ```
+//! use dapf_ipc_types::{JointState, SampleHeader, ValidationError};
+//!
+//! # fn main() -> Result<(), ValidationError> {
+//! let mut state = JointState::from_slices(
+//!     SampleHeader::origin(1, 1_000),
+//!     &[0.0, -1.57, 1.57, 0.0, 1.57, 0.0],
+//!     &[0.0; 6],
+//!     &[0.0; 6],
+//! )?;
+//! state.validate()?;
+//!
+//! state.position[3] = f64::NAN;
+//! let err = state.validate().unwrap_err();
+//! assert_eq!(err.to_string(), "JointState.position[3] is NaN");
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! ## Services
+//!
+//! [`services`] holds the service names, their [`services::ServiceLimits`] and helpers
+//! that open services and create publishers with those limits. A depth publisher of
+//! 640 × 480 frames preallocates 7 frames (4.3 MB) instead of iceoryx2's default 34.
+//!
+//! ```
+//! use dapf_ipc_types::services::{self, create_frame_publisher, open_depth_service};
+//! use dapf_ipc_types::{
+//!     validate_depth_frame, CameraIntrinsics, FrameEncoding, FrameHeader, Pose, SampleHeader,
+//! };
+//! use iceoryx2::prelude::*;
+//!
+//! # fn main() -> Result<(), Box<dyn core::error::Error>> {
+//! let node = NodeBuilder::new().create::<ipc::Service>()?;
+//! # let name = format!("dapf-doc-{}/{}", std::process::id(), services::CAMERA_DEPTH);
+//! # let name = name.as_str();
+//! // A process uses `let name = services::CAMERA_DEPTH;`
+//! let depth = open_depth_service(&node, name)?;
+//! let publisher = create_frame_publisher(&depth, 640, 480)?;
+//! let subscriber = depth.subscriber_builder().create()?;
+//!
+//! let mut frame = publisher.loan_slice_uninit(640 * 480)?;
+//! *frame.user_header_mut() = FrameHeader {
+//!     header: SampleHeader::origin(1, 1_000_000),
+//!     intrinsics: CameraIntrinsics {
+//!         fx: 615.0,
+//!         fy: 615.0,
+//!         cx: 320.0,
+//!         cy: 240.0,
+//!         width: 640,
+//!         height: 480,
+//!     },
+//!     camera_pose: Pose::IDENTITY,
+//!     depth_scale_m: 0.001,
+//!     encoding: FrameEncoding::Depth16.into(),
+//!     reserved: 0,
+//! };
+//! frame.write_from_fn(|pixel| (pixel % 4000) as u16).send()?;
+//!
+//! let received = subscriber.receive()?.ok_or("no frame")?;
+//! validate_depth_frame(received.user_header(), received.payload().len())?;
+//! assert_eq!(received.payload()[4001], 1);
+//! # Ok(())
+//! # }
+//! ```
+
+#![warn(missing_docs)]
+
+mod command;
+mod config;
+mod error;
+mod frame;
+mod geometry;
+mod header;
+mod health;
+mod joint;
+pub mod services;
+mod text;
+
+pub use command::{ApfCommand, ControllerKind};
+pub use config::{LiveConfig, LIVE_CONFIG_TOML_LEN};
+pub use error::{Field, FieldIndex, Range, ValidationError};
+pub use frame::{validate_color_frame, validate_depth_frame, FrameEncoding, FrameHeader};
+pub use geometry::{CameraIntrinsics, Pose, MAX_IMAGE_DIMENSION, ROTATION_TOLERANCE};
+pub use header::SampleHeader;
+pub use health::{warnings, Health, ProcessState, HEALTH_ERROR_LEN, HEALTH_NAME_LEN, MAX_PID};
+pub use joint::{JointState, MAX_JOINTS};
+
+/// Version of the wire schema; every type name ends in `/v<SCHEMA_VERSION>`. Bump it (and
+/// the type names) with any change to a type's layout or meaning.
+pub const SCHEMA_VERSION: u32 = 1;

@@ -1,0 +1,458 @@
+//! Service names and capacities, in one place, and the helpers that open services and
+//! create publishers with them.
+//!
+//! iceoryx2 checks, when a process opens an existing service, that the service offers at
+//! least the capacities the process asks for. Every process therefore opens a service with
+//! the same [`ServiceLimits`] constant, through [`open_service`] or
+//! [`open_frame_service`] (and their typed wrappers), and creates publishers with
+//! [`create_publisher`] or [`create_frame_publisher`].
+//!
+//! All services keep only the latest sample: each subscriber buffers one sample and a new
+//! one replaces an unread one (iceoryx2's safe overflow), so a publisher never blocks and a
+//! consumer never reads a backlog. `factory.subscriber_builder().create()` gives a
+//! subscriber with exactly that buffer. Message services keep a history of one sample, so a
+//! subscriber that connects late gets the latest state, configuration or heartbeat once the
+//! publisher next sends (or calls `update_connections()`); frame services keep none.
+//!
+//! A publisher preallocates [`ServiceLimits::preallocated_samples`] samples. For frames
+//! that is 7 frames, 4.3 MB at 640 × 480 depth, where iceoryx2's defaults would take 34
+//! (21 MB).
+
+use core::fmt::Debug;
+
+use iceoryx2::node::Node;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::{Builder, PublishSubscribeOpenOrCreateError};
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use iceoryx2::service::service_name::ServiceNameError;
+
+use crate::command::ApfCommand;
+use crate::config::LiveConfig;
+use crate::error::ValidationError;
+use crate::frame::{FrameEncoding, FrameHeader};
+use crate::geometry::MAX_IMAGE_DIMENSION;
+use crate::health::Health;
+use crate::joint::JointState;
+
+/// Depth frames of the camera: `[u16]` with a [`FrameHeader`], depth in
+/// [`FrameHeader::depth_scale_m`] units, 0 = no measurement.
+pub const CAMERA_DEPTH: &str = "camera/depth";
+/// Colour frames of the camera: `[u8]` BGR8 with a [`FrameHeader`].
+pub const CAMERA_COLOR: &str = "camera/color";
+/// Obstacle-only depth from segmentation: `[u16]` with a [`FrameHeader`], 0 = empty.
+pub const SCENE_OBSTACLES: &str = "scene/obstacles";
+/// Workpiece-only depth from segmentation: `[u16]` with a [`FrameHeader`], 0 = empty.
+pub const SCENE_WORKPIECES: &str = "scene/workpieces";
+/// [`ApfCommand`]s of the APF process.
+pub const APF_COMMAND: &str = "apf/command";
+/// [`JointState`]s of the driver.
+pub const ROBOT_JOINT_STATE: &str = "robot/joint_state";
+/// [`LiveConfig`] of the supervisor.
+pub const CONFIG_LIVE: &str = "config/live";
+/// Prefix of the [`Health`] services, see [`health_service`].
+pub const HEALTH_PREFIX: &str = "health/";
+
+/// The name of the [`Health`] service of process `process_name`: `health/<name>`.
+#[must_use]
+pub fn health_service(process_name: &str) -> String {
+    format!("{HEALTH_PREFIX}{process_name}")
+}
+
+/// The capacities a publish-subscribe service is created (or opened) with, and the loans
+/// its publishers may hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct ServiceLimits {
+    /// Publishers the service supports at once. Single-writer services allow 2, so a
+    /// restarted process can connect before its dead predecessor is cleaned up.
+    pub max_publishers: usize,
+    /// Subscribers the service supports at once.
+    pub max_subscribers: usize,
+    /// Nodes (≈ processes) that may have the service open at once.
+    pub max_nodes: usize,
+    /// Samples a publisher keeps for subscribers that connect later.
+    pub history_size: usize,
+    /// Samples a subscriber buffers before the oldest is replaced.
+    pub subscriber_max_buffer_size: usize,
+    /// Samples a subscriber may hold (borrow) at once, e.g. the current one while it polls
+    /// for a newer one.
+    pub subscriber_max_borrowed_samples: usize,
+    /// Samples a publisher may have loaned (being written) at once.
+    pub publisher_max_loaned_samples: usize,
+}
+
+impl ServiceLimits {
+    /// Samples each publisher preallocates in shared memory, as iceoryx2 computes it:
+    /// `max_subscribers × (subscriber_max_buffer_size + subscriber_max_borrowed_samples) +
+    /// history_size + publisher_max_loaned_samples`. This is the number that guarantees
+    /// a loan never fails.
+    #[must_use]
+    pub const fn preallocated_samples(&self) -> usize {
+        self.max_subscribers
+            * (self.subscriber_max_buffer_size + self.subscriber_max_borrowed_samples)
+            + self.history_size
+            + self.publisher_max_loaned_samples
+    }
+
+    fn apply<P, H, S>(&self, builder: Builder<P, H, S>) -> Builder<P, H, S>
+    where
+        P: Debug + IceoryxSend + ?Sized,
+        H: Debug + ZeroCopySend,
+        S: Service,
+    {
+        builder
+            .max_publishers(self.max_publishers)
+            .max_subscribers(self.max_subscribers)
+            .max_nodes(self.max_nodes)
+            .history_size(self.history_size)
+            .subscriber_max_buffer_size(self.subscriber_max_buffer_size)
+            .subscriber_max_borrowed_samples(self.subscriber_max_borrowed_samples)
+            .enable_safe_overflow(true)
+    }
+}
+
+/// `robot/joint_state`: the driver writes; camera, segmentation, APF, supervisor and tools
+/// read.
+pub const JOINT_STATE_LIMITS: ServiceLimits = ServiceLimits {
+    max_publishers: 2,
+    max_subscribers: 8,
+    max_nodes: 16,
+    history_size: 1,
+    subscriber_max_buffer_size: 1,
+    subscriber_max_borrowed_samples: 2,
+    publisher_max_loaned_samples: 1,
+};
+
+/// `apf/command`: the APF writes; the driver and tools read.
+pub const APF_COMMAND_LIMITS: ServiceLimits = ServiceLimits {
+    max_publishers: 2,
+    max_subscribers: 4,
+    max_nodes: 8,
+    history_size: 1,
+    subscriber_max_buffer_size: 1,
+    subscriber_max_borrowed_samples: 2,
+    publisher_max_loaned_samples: 1,
+};
+
+/// Every frame service (`camera/*`, `scene/*`): one consumer (segmentation or APF) and one
+/// observer (a viewer, a recorder), each holding the current frame while polling for the
+/// next. Publishers preallocate 7 frames.
+pub const FRAME_LIMITS: ServiceLimits = ServiceLimits {
+    max_publishers: 2,
+    max_subscribers: 2,
+    max_nodes: 8,
+    history_size: 0,
+    subscriber_max_buffer_size: 1,
+    subscriber_max_borrowed_samples: 2,
+    publisher_max_loaned_samples: 1,
+};
+
+/// `config/live`: the supervisor writes; every process and the CLI read. The history
+/// gives a process that starts later the current configuration.
+pub const LIVE_CONFIG_LIMITS: ServiceLimits = ServiceLimits {
+    max_publishers: 2,
+    max_subscribers: 16,
+    max_nodes: 24,
+    history_size: 1,
+    subscriber_max_buffer_size: 1,
+    subscriber_max_borrowed_samples: 1,
+    publisher_max_loaned_samples: 1,
+};
+
+/// `health/<name>`: the process writes; the supervisor and `dapf status` read. The
+/// history gives `dapf status` the latest heartbeat at once.
+pub const HEALTH_LIMITS: ServiceLimits = ServiceLimits {
+    max_publishers: 2,
+    max_subscribers: 4,
+    max_nodes: 8,
+    history_size: 1,
+    subscriber_max_buffer_size: 1,
+    subscriber_max_borrowed_samples: 1,
+    publisher_max_loaned_samples: 1,
+};
+
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for crate::JointState {}
+    impl Sealed for crate::ApfCommand {}
+    impl Sealed for crate::Health {}
+    impl Sealed for crate::LiveConfig {}
+    impl Sealed for u16 {}
+    impl Sealed for u8 {}
+}
+
+/// A fixed-size message type and the limits of the services that carry it.
+pub trait Message: sealed::Sealed + Copy + Debug + ZeroCopySend + 'static {
+    /// The limits of every service of this type.
+    const LIMITS: ServiceLimits;
+
+    /// The type's `validate()`, for code generic over messages.
+    fn validate(&self) -> Result<(), ValidationError>;
+}
+
+impl Message for JointState {
+    const LIMITS: ServiceLimits = JOINT_STATE_LIMITS;
+
+    fn validate(&self) -> Result<(), ValidationError> {
+        JointState::validate(self)
+    }
+}
+
+impl Message for ApfCommand {
+    const LIMITS: ServiceLimits = APF_COMMAND_LIMITS;
+
+    fn validate(&self) -> Result<(), ValidationError> {
+        ApfCommand::validate(self)
+    }
+}
+
+impl Message for Health {
+    const LIMITS: ServiceLimits = HEALTH_LIMITS;
+
+    fn validate(&self) -> Result<(), ValidationError> {
+        Health::validate(self)
+    }
+}
+
+impl Message for LiveConfig {
+    const LIMITS: ServiceLimits = LIVE_CONFIG_LIMITS;
+
+    fn validate(&self) -> Result<(), ValidationError> {
+        LiveConfig::validate(self)
+    }
+}
+
+/// The element type of a frame payload: `u16` for depth, `u8` for colour.
+pub trait FramePixel: sealed::Sealed + Copy + Debug + ZeroCopySend + 'static {
+    /// The encoding of frames with this element type.
+    const ENCODING: FrameEncoding;
+}
+
+impl FramePixel for u16 {
+    const ENCODING: FrameEncoding = FrameEncoding::Depth16;
+}
+
+impl FramePixel for u8 {
+    const ENCODING: FrameEncoding = FrameEncoding::Bgr8;
+}
+
+/// A message service: payload `T`, no user header.
+pub type MessageService<S, T> = PortFactory<S, T, ()>;
+
+/// A frame service: payload `[P]`, user header [`FrameHeader`].
+pub type FrameService<S, P> = PortFactory<S, [P], FrameHeader>;
+
+/// Failure to open or create a service.
+#[non_exhaustive]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ServiceOpenError {
+    /// The name is not a valid iceoryx2 service name (empty, too long, reserved prefix).
+    #[error("\"{name}\" is not a valid service name: {source}")]
+    InvalidName {
+        /// The name given.
+        name: String,
+        /// iceoryx2's reason.
+        source: ServiceNameError,
+    },
+    /// iceoryx2 could neither open nor create the service, e.g. because it exists with
+    /// another type (or schema version) or smaller limits.
+    #[error("service \"{name}\" could not be opened or created: {source}")]
+    OpenOrCreate {
+        /// The service name.
+        name: String,
+        /// iceoryx2's reason.
+        source: PublishSubscribeOpenOrCreateError,
+    },
+}
+
+/// Failure to create a port (publisher).
+#[non_exhaustive]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PortCreateError {
+    /// A frame publisher was asked for an image size outside `[1, max]` in either
+    /// dimension.
+    #[error("frame size {width} × {height} is outside [1, {max}] × [1, {max}]")]
+    InvalidFrameSize {
+        /// Width asked for, pixels.
+        width: u32,
+        /// Height asked for, pixels.
+        height: u32,
+        /// Largest dimension allowed, [`MAX_IMAGE_DIMENSION`].
+        max: u32,
+    },
+    /// iceoryx2 could not create the publisher, e.g. because the service already has
+    /// `max_publishers`.
+    #[error("publisher could not be created: {source}")]
+    Publisher {
+        /// iceoryx2's reason.
+        #[from]
+        source: PublisherCreateError,
+    },
+}
+
+fn service_name(name: &str) -> Result<ServiceName, ServiceOpenError> {
+    ServiceName::new(name).map_err(|source| ServiceOpenError::InvalidName {
+        name: name.to_owned(),
+        source,
+    })
+}
+
+/// Opens the message service `name` of type `T`, creating it when it does not exist, with
+/// `T::LIMITS`.
+pub fn open_service<S: Service, T: Message>(
+    node: &Node<S>,
+    name: &str,
+) -> Result<MessageService<S, T>, ServiceOpenError> {
+    let builder = node
+        .service_builder(&service_name(name)?)
+        .publish_subscribe::<T>();
+    T::LIMITS
+        .apply(builder)
+        .open_or_create()
+        .map_err(|source| ServiceOpenError::OpenOrCreate {
+            name: name.to_owned(),
+            source,
+        })
+}
+
+/// Opens the frame service `name` of element type `P`, creating it when it does not
+/// exist, with [`FRAME_LIMITS`].
+pub fn open_frame_service<S: Service, P: FramePixel>(
+    node: &Node<S>,
+    name: &str,
+) -> Result<FrameService<S, P>, ServiceOpenError> {
+    let builder = node
+        .service_builder(&service_name(name)?)
+        .publish_subscribe::<[P]>()
+        .user_header::<FrameHeader>();
+    FRAME_LIMITS
+        .apply(builder)
+        .open_or_create()
+        .map_err(|source| ServiceOpenError::OpenOrCreate {
+            name: name.to_owned(),
+            source,
+        })
+}
+
+/// Opens a depth frame service ([`CAMERA_DEPTH`], [`SCENE_OBSTACLES`],
+/// [`SCENE_WORKPIECES`]).
+pub fn open_depth_service<S: Service>(
+    node: &Node<S>,
+    name: &str,
+) -> Result<FrameService<S, u16>, ServiceOpenError> {
+    open_frame_service(node, name)
+}
+
+/// Opens a colour frame service ([`CAMERA_COLOR`]).
+pub fn open_color_service<S: Service>(
+    node: &Node<S>,
+    name: &str,
+) -> Result<FrameService<S, u8>, ServiceOpenError> {
+    open_frame_service(node, name)
+}
+
+/// Opens a [`JointState`] service ([`ROBOT_JOINT_STATE`]).
+pub fn open_joint_state_service<S: Service>(
+    node: &Node<S>,
+    name: &str,
+) -> Result<MessageService<S, JointState>, ServiceOpenError> {
+    open_service(node, name)
+}
+
+/// Opens an [`ApfCommand`] service ([`APF_COMMAND`]).
+pub fn open_apf_command_service<S: Service>(
+    node: &Node<S>,
+    name: &str,
+) -> Result<MessageService<S, ApfCommand>, ServiceOpenError> {
+    open_service(node, name)
+}
+
+/// Opens a [`Health`] service (`&health_service("apf")`).
+pub fn open_health_service<S: Service>(
+    node: &Node<S>,
+    name: &str,
+) -> Result<MessageService<S, Health>, ServiceOpenError> {
+    open_service(node, name)
+}
+
+/// Opens a [`LiveConfig`] service ([`CONFIG_LIVE`]).
+pub fn open_live_config_service<S: Service>(
+    node: &Node<S>,
+    name: &str,
+) -> Result<MessageService<S, LiveConfig>, ServiceOpenError> {
+    open_service(node, name)
+}
+
+/// Creates a publisher on a message service with `T::LIMITS`' loan limit.
+pub fn create_publisher<S: Service, T: Message>(
+    service: &MessageService<S, T>,
+) -> Result<Publisher<S, T, ()>, PortCreateError> {
+    Ok(service
+        .publisher_builder()
+        .max_loaned_samples(T::LIMITS.publisher_max_loaned_samples)
+        .create()?)
+}
+
+/// Creates a publisher of `width × height` frames on a frame service: it preallocates
+/// [`FRAME_LIMITS`]' samples of exactly `width × height × channels` elements and cannot
+/// loan larger ones (static allocation).
+pub fn create_frame_publisher<S: Service, P: FramePixel>(
+    service: &FrameService<S, P>,
+    width: u32,
+    height: u32,
+) -> Result<Publisher<S, [P], FrameHeader>, PortCreateError> {
+    let dimensions = 1..=MAX_IMAGE_DIMENSION;
+    if !dimensions.contains(&width) || !dimensions.contains(&height) {
+        return Err(PortCreateError::InvalidFrameSize {
+            width,
+            height,
+            max: MAX_IMAGE_DIMENSION,
+        });
+    }
+    let len = width as usize * height as usize * P::ENCODING.channels();
+    Ok(service
+        .publisher_builder()
+        .initial_max_slice_len(len)
+        .allocation_strategy(AllocationStrategy::Static)
+        .max_loaned_samples(FRAME_LIMITS.publisher_max_loaned_samples)
+        .create()?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn health_service_names_the_process() {
+        assert_eq!(health_service("driver"), "health/driver");
+    }
+
+    #[test]
+    fn frame_publishers_preallocate_a_few_frames() {
+        assert_eq!(FRAME_LIMITS.preallocated_samples(), 7);
+        let frame_bytes = 640 * 480 * 2;
+        assert!(FRAME_LIMITS.preallocated_samples() * frame_bytes < 5_000_000);
+    }
+
+    #[test]
+    fn message_publishers_preallocate_what_their_readers_need() {
+        assert_eq!(JOINT_STATE_LIMITS.preallocated_samples(), 26);
+        assert_eq!(APF_COMMAND_LIMITS.preallocated_samples(), 14);
+        assert_eq!(LIVE_CONFIG_LIMITS.preallocated_samples(), 34);
+        assert_eq!(HEALTH_LIMITS.preallocated_samples(), 10);
+    }
+
+    #[test]
+    fn every_service_keeps_only_the_latest_sample() {
+        for limits in [
+            JOINT_STATE_LIMITS,
+            APF_COMMAND_LIMITS,
+            FRAME_LIMITS,
+            LIVE_CONFIG_LIMITS,
+            HEALTH_LIMITS,
+        ] {
+            assert_eq!(limits.subscriber_max_buffer_size, 1, "{limits:?}");
+            assert!(limits.history_size <= 1, "{limits:?}");
+        }
+    }
+}

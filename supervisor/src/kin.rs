@@ -436,11 +436,10 @@ fn singularity(
 fn ik(args: &IkArgs, out: &mut dyn Write) -> Result<ExitCode> {
     let robot = Robot::load(&args.robot)?;
     let d = robot.decoupled("the closed-form IK")?;
-    let mut ws = Workspace::new(&robot.model);
     let mut sols = IkSolutions::new();
     let mut all_solved = true;
     let mut solve = |pose: PoseJson, out: &mut dyn Write| -> Result<()> {
-        let result = d.inverse_kinematics(&robot.model, &mut ws, &pose.to_frame(), &mut sols);
+        let result = d.inverse_kinematics(&robot.model, &pose.to_frame(), &mut sols);
         let error = result.err().map(|e| e.to_string());
         all_solved &= error.is_none();
         if args.robot.json {

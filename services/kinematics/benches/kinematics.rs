@@ -109,7 +109,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("closed_form_all_solutions", |b| {
         b.iter(|| {
             i = (i + 1) % qs.len();
-            let _ = dec.inverse_kinematics(&model, &mut ws, &targets[i], &mut sols);
+            let _ = dec.inverse_kinematics(&model, &targets[i], &mut sols);
             black_box(sols.as_slice().len())
         })
     });
@@ -153,7 +153,7 @@ fn bench(c: &mut Criterion) {
         black_box(conventional_fk_jacobian_det(&model, &mut ws, &qs[k]));
     });
     report("ik/closed_form_all_solutions", &mut |k| {
-        let _ = dec.inverse_kinematics(&model, &mut ws, &targets[k], &mut sols);
+        let _ = dec.inverse_kinematics(&model, &targets[k], &mut sols);
         black_box(sols.as_slice().len());
     });
     report("ik/numeric_newton_one_solution", &mut |k| {

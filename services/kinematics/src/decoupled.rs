@@ -19,9 +19,9 @@
 //! β frame (z_β); we use the end effector's angular velocity directly, as DESIGN.md states.
 //! Both give the same J22 determinant up to sign.
 
-use nalgebra::{Matrix3, Matrix6, Rotation3, Unit, Vector3};
+use nalgebra::{Matrix3, Matrix6, Vector3};
 
-use crate::fk::{chain_frames, forward_kinematics_unchecked};
+use crate::fk::{forward_kinematics_unchecked, rotate_joint};
 use crate::{Frame, Model, Workspace};
 
 /// Geometric tolerance for the structure checks (m for distances, unitless for angles).
@@ -60,6 +60,11 @@ pub struct DecoupledModel {
     axis6_in_tcp: Vector3<f64>,
     /// A unit vector perpendicular to joint 6's axis, in joint 6's frame.
     axis6_normal: Vector3<f64>,
+    /// Joint 5's axis in joint 4's frame (before joint 4 rotates), and joint 6's in 5's.
+    axis5_in_joint4: Vector3<f64>,
+    axis6_in_joint5: Vector3<f64>,
+    /// The model's fixed transform from the last link to the TCP.
+    last_link_to_tcp: Frame,
     be_m: f64,
     beta_rad: f64,
     /// Signed distance from B to W along joint 5's axis.
@@ -76,7 +81,11 @@ pub struct DecoupledModel {
     /// Forearm: distance from joint 3's axis to B.
     forearm_m: f64,
     /// Elbow angle at q3 = 0 (angle from the upper arm to the forearm about joint 2's axis).
-    elbow_phase_rad: f64,
+    elbow_phase: Angle,
+    /// Joint 1's frame (before its rotation), fixed in the base frame.
+    joint1_frame: Frame,
+    /// Unit direction from joint 2's axis to joint 3's at q2 = 0, in link 1's frame.
+    upper_arm_dir_in_link1: Vector3<f64>,
     /// +1 when joint 3's axis points like joint 2's, −1 when opposite.
     elbow_sign: f64,
 }
@@ -250,7 +259,7 @@ impl DecoupledModel {
         }
         let e1 = upper / upper_arm_m;
         let e2 = z(1).cross(&e1);
-        let elbow_phase_rad = fore.dot(&e2).atan2(fore.dot(&e1));
+        let elbow_phase = Angle::of(fore.dot(&e1), fore.dot(&e2));
         let elbow_sign = z(1).dot(&z(2)).signum();
 
         let be = tcp - b;
@@ -263,6 +272,9 @@ impl DecoupledModel {
             w_in_tcp: tcp_frame.inverse_transform_point(&w.into()).coords,
             axis6_in_tcp: tcp_frame.rotation.inverse() * z(5),
             axis6_normal,
+            axis5_in_joint4: joint_axis_in_parent(model, 4),
+            axis6_in_joint5: joint_axis_in_parent(model, 5),
+            last_link_to_tcp: model.last_link_to_tcp(),
             be_m: be.norm(),
             beta_rad: be.cross(&z(5)).norm().atan2(be.dot(&z(5))),
             b_to_w_m: (w - b).dot(&z(4)),
@@ -272,7 +284,9 @@ impl DecoupledModel {
             z2_ref: z(1),
             upper_arm_m,
             forearm_m,
-            elbow_phase_rad,
+            elbow_phase,
+            joint1_frame: *model.base() * model.joints()[0].origin,
+            upper_arm_dir_in_link1: ws.link_frame(0).rotation.inverse() * e1,
             elbow_sign,
         })
     }
@@ -388,11 +402,10 @@ impl DecoupledModel {
 
     /// Every IK solution (up to 8) for a TCP pose, each wrapped into the joint limits and
     /// verified by forward kinematics (thesis §4.3 steps 1–5, eq. 7.7–7.10, solved on the
-    /// chain's own geometry). Uses `ws` as scratch.
+    /// chain's own geometry). Allocates nothing.
     pub fn inverse_kinematics(
         &self,
         model: &Model,
-        ws: &mut Workspace,
         target: &Frame,
         out: &mut IkSolutions,
     ) -> Result<(), IkError> {
@@ -420,26 +433,37 @@ impl DecoupledModel {
         let u = self.z2_ref;
         let v = self.z1.cross(&u);
         let (ru, rv) = (rel.dot(&u), rel.dot(&v));
-        let radius = ru.hypot(rv);
-        let c = self.shoulder_offset_m;
-        if radius < c.abs() || radius < 1e-12 {
+        let radius = (ru * ru + rv * rv).sqrt();
+        let offset = self.shoulder_offset_m;
+        if radius < offset.abs() || radius < 1e-12 {
             return Err(IkError::InsideShoulderOffset {
                 radius_m: radius,
-                offset_m: c.abs(),
+                offset_m: offset.abs(),
             });
         }
-        let psi = rv.atan2(ru);
-        let delta = (c / radius).clamp(-1.0, 1.0).acos();
-        let (min_m, max_m) = (
-            (self.upper_arm_m - self.forearm_m).abs(),
-            self.upper_arm_m + self.forearm_m,
-        );
+        // Every joint angle is carried with its cosine and sine, so building the frames of a
+        // solution needs no trigonometry beyond the atan2 that gives the angle itself.
+        let psi = Angle::of(ru, rv);
+        let cd = (offset / radius).clamp(-1.0, 1.0);
+        let sd = (1.0 - cd * cd).sqrt();
+        let (l2, l3) = (self.upper_arm_m, self.forearm_m);
         let mut closest = f64::INFINITY;
         let mut any_raw = false;
-        let mut q = [0.0; 6];
-        for q1 in [psi + delta, psi - delta] {
-            q[0] = q1;
-            let z2 = u * q1.cos() + v * q1.sin();
+        let joints = model.joints();
+        // The pose of the last link that the target implies, and the target's image of the
+        // reference normal of joint 6 (both shared by all branches).
+        let last_target = target * self.last_link_to_tcp.inverse();
+        let n6_target = last_target.rotation * self.axis6_normal;
+        for delta in [Angle::from_cs(cd, sd), Angle::from_cs(cd, -sd)] {
+            let q1 = psi.add(&delta);
+            let lf1 = rotate_joint(&self.joint1_frame, &joints[0].axis, q1.c, q1.s);
+            let jf2 = lf1 * joints[1].origin;
+            let (p2, z2) = (
+                jf2.translation.vector,
+                jf2.rotation * joints[1].axis.into_inner(),
+            );
+            let e1 = lf1.rotation * self.upper_arm_dir_in_link1;
+            let e2 = z2.cross(&e1);
             let cross = z2.cross(&z6);
             let norm = cross.norm();
             // Joint 5's axis is perpendicular to joints 4 and 6; both signs are solutions.
@@ -452,51 +476,67 @@ impl DecoupledModel {
             for z5 in [z5, -z5] {
                 let b = w - z5 * self.b_to_w_m;
                 // q3 (eq. 7.9): law of cosines in the arm plane.
-                q[1] = 0.0;
-                q[2] = 0.0;
-                chain_frames(model, &q, 2, ws);
-                let p2 = ws.axis_point(1);
-                let z2w = ws.axis_direction(1);
                 let d = b - p2;
-                let d_perp = d - z2w * d.dot(&z2w);
+                let d_perp = d - z2 * d.dot(&z2);
                 let dist = d_perp.norm();
-                let (l2, l3) = (self.upper_arm_m, self.forearm_m);
                 let k = (dist * dist - l2 * l2 - l3 * l3) / (2.0 * l2 * l3);
                 if k.abs() > 1.0 + 1e-9 {
                     closest = closest.min(dist);
                     continue;
                 }
-                let elbow = k.clamp(-1.0, 1.0).acos();
-                for elbow in [elbow, -elbow] {
-                    q[2] = self.elbow_sign * (elbow - self.elbow_phase_rad);
-                    // q2 (eq. 7.8): rotate B about joint 2 onto its target.
-                    q[1] = 0.0;
-                    chain_frames(model, &q, 3, ws);
-                    let b0 = self.decoupling_point(ws) - p2;
-                    let b0 = b0 - z2w * b0.dot(&z2w);
-                    q[1] = signed_angle(&z2w, &b0, &d_perp);
-                    chain_frames(model, &q, 3, ws);
+                let k = k.clamp(-1.0, 1.0);
+                let se = (1.0 - k * k).sqrt();
+                for se in [se, -se] {
+                    // Elbow angle θ = φ + σ·q3 with cos θ = k.
+                    let theta = Angle::from_cs(k, se);
+                    let q3 = theta.sub(&self.elbow_phase).times_sign(self.elbow_sign);
+                    // q2 (eq. 7.8): rotate B (at q2 = 0) about joint 2 onto its target.
+                    let b0 = e1 * (l2 + l3 * k) + e2 * (l3 * se);
+                    let q2 = Angle::between(&z2, &b0, &d_perp);
                     // Steps 3–5 (eq. 7.10): the wrist joints, one axis at a time.
-                    let joints = model.joints();
-                    let jf4 = ws.link_frames[2] * joints[3].origin;
-                    let c5 = joints[4].origin.rotation * joints[4].axis.into_inner();
-                    q[3] = signed_angle(&joints[3].axis, &c5, &(jf4.rotation.inverse() * z5));
-                    let lf4 = rotate_joint(&jf4, &joints[3].axis, q[3]);
+                    let lf2 = rotate_joint(&jf2, &joints[1].axis, q2.c, q2.s);
+                    let jf3 = lf2 * joints[2].origin;
+                    let lf3 = rotate_joint(&jf3, &joints[2].axis, q3.c, q3.s);
+                    let jf4 = lf3 * joints[3].origin;
+                    let q4 = Angle::between(
+                        &joints[3].axis,
+                        &self.axis5_in_joint4,
+                        &(jf4.rotation.inverse() * z5),
+                    );
+                    let lf4 = rotate_joint(&jf4, &joints[3].axis, q4.c, q4.s);
                     let jf5 = lf4 * joints[4].origin;
-                    let c6 = joints[5].origin.rotation * joints[5].axis.into_inner();
-                    q[4] = signed_angle(&joints[4].axis, &c6, &(jf5.rotation.inverse() * z6));
-                    let lf5 = rotate_joint(&jf5, &joints[4].axis, q[4]);
+                    let q5 = Angle::between(
+                        &joints[4].axis,
+                        &self.axis6_in_joint5,
+                        &(jf5.rotation.inverse() * z6),
+                    );
+                    let lf5 = rotate_joint(&jf5, &joints[4].axis, q5.c, q5.s);
                     let jf6 = lf5 * joints[5].origin;
-                    let rest = jf6.rotation.inverse()
-                        * target.rotation
-                        * model.last_link_to_tcp().rotation.inverse();
-                    q[5] = signed_angle(
+                    let q6 = Angle::between(
                         &joints[5].axis,
                         &self.axis6_normal,
-                        &(rest * self.axis6_normal),
+                        &(jf6.rotation.inverse() * n6_target),
                     );
+                    let lf6 = rotate_joint(&jf6, &joints[5].axis, q6.c, q6.s);
                     any_raw = true;
-                    if let Some(sol) = self.wrap_and_verify(model, ws, target, &q) {
+                    // Verified by forward kinematics: lf6 is the chain product of this very
+                    // solution (wrapping by whole turns below changes no cosine or sine),
+                    // compared with the last-link pose the target implies.
+                    let dp = (lf6.translation.vector - last_target.translation.vector).norm();
+                    let dr = (lf6.rotation.matrix() - last_target.rotation.matrix())
+                        .abs()
+                        .max();
+                    if dp > 1e-6 || dr > 1e-6 {
+                        continue;
+                    }
+                    let raw = [q1.rad, q2.rad, q3.rad, q4.rad, q5.rad, q6.rad];
+                    let mut sol = [0.0; 6];
+                    if raw
+                        .iter()
+                        .zip(joints)
+                        .zip(&mut sol)
+                        .all(|((q, j), out)| j.limits.wrap(*q).map(|v| *out = v).is_some())
+                    {
                         out.push_unique(sol);
                     }
                 }
@@ -509,29 +549,73 @@ impl DecoupledModel {
         } else {
             Err(IkError::OutOfReach {
                 distance_m: closest,
-                min_m,
-                max_m,
+                min_m: (l2 - l3).abs(),
+                max_m: l2 + l3,
             })
         }
     }
+}
 
-    fn wrap_and_verify(
-        &self,
-        model: &Model,
-        ws: &mut Workspace,
-        target: &Frame,
-        q: &[f64; 6],
-    ) -> Option<[f64; 6]> {
-        let mut sol = [0.0; 6];
-        for (i, j) in model.joints().iter().enumerate() {
-            sol[i] = j.limits.wrap(q[i])?;
+/// An angle with its cosine and sine.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Angle {
+    rad: f64,
+    c: f64,
+    s: f64,
+}
+
+impl Angle {
+    /// From a cosine and sine that already have unit norm.
+    fn from_cs(c: f64, s: f64) -> Self {
+        Self {
+            rad: s.atan2(c),
+            c,
+            s,
         }
-        forward_kinematics_unchecked(model, ws, &sol);
-        let dp = (ws.tcp().translation.vector - target.translation.vector).norm();
-        let dr = (ws.tcp().rotation.matrix() - target.rotation.matrix())
-            .abs()
-            .max();
-        (dp < 1e-6 && dr < 1e-6).then_some(sol)
+    }
+
+    /// The angle of the vector (x, y).
+    fn of(x: f64, y: f64) -> Self {
+        // No overflow at robot scales; `hypot` costs several times more.
+        let r = (x * x + y * y).sqrt();
+        if r < 1e-300 {
+            Self::from_cs(1.0, 0.0)
+        } else {
+            Self::from_cs(x / r, y / r)
+        }
+    }
+
+    /// The rotation about `axis` taking `from` onto `to` (both projected on the plane
+    /// perpendicular to the axis): Paden–Kahan subproblem 1.
+    fn between(a: &Vector3<f64>, from: &Vector3<f64>, to: &Vector3<f64>) -> Self {
+        debug_assert!((a.norm() - 1.0).abs() < 1e-9);
+        let f = from - a * from.dot(&a);
+        let t = to - a * to.dot(&a);
+        Self::of(f.dot(&t), a.dot(&f.cross(&t)))
+    }
+
+    fn add(&self, o: &Self) -> Self {
+        Self {
+            rad: self.rad + o.rad,
+            c: self.c * o.c - self.s * o.s,
+            s: self.s * o.c + self.c * o.s,
+        }
+    }
+
+    fn sub(&self, o: &Self) -> Self {
+        Self {
+            rad: self.rad - o.rad,
+            c: self.c * o.c + self.s * o.s,
+            s: self.s * o.c - self.c * o.s,
+        }
+    }
+
+    fn times_sign(&self, sign: f64) -> Self {
+        Self {
+            rad: self.rad * sign,
+            c: self.c,
+            s: self.s * sign,
+        }
     }
 }
 
@@ -563,20 +647,10 @@ fn line_intersection(
     ((x + y) * 0.5, (x - y).norm())
 }
 
-/// The angle θ of the rotation about `axis` that takes `from` onto `to` (both projected on
-/// the plane perpendicular to the axis): Paden–Kahan subproblem 1.
-fn signed_angle(axis: &Vector3<f64>, from: &Vector3<f64>, to: &Vector3<f64>) -> f64 {
-    let a = axis.normalize();
-    let f = from - a * from.dot(&a);
-    let t = to - a * to.dot(&a);
-    a.dot(&f.cross(&t)).atan2(f.dot(&t))
-}
-
-fn rotate_joint(jf: &Frame, axis: &Unit<Vector3<f64>>, q: f64) -> Frame {
-    Frame::from_parts(
-        jf.translation,
-        jf.rotation * Rotation3::from_axis_angle(axis, q),
-    )
+/// Joint `i`'s axis in the frame of joint `i − 1` before that joint rotates.
+fn joint_axis_in_parent(model: &Model, i: usize) -> Vector3<f64> {
+    let j = &model.joints()[i];
+    j.origin.rotation * j.axis.into_inner()
 }
 
 fn any_perpendicular(v: &Vector3<f64>) -> Vector3<f64> {

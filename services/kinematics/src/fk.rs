@@ -1,7 +1,7 @@
 //! Conventional forward kinematics, the geometric TCP Jacobian and control-point Jacobians
 //! for any serial chain (thesis eq. 4.5 for the frame products).
 
-use nalgebra::{Matrix3xX, Matrix6xX, Vector3};
+use nalgebra::{Matrix3, Matrix3xX, Matrix6xX, Rotation3, Unit, Vector3};
 
 use crate::{Frame, Model};
 
@@ -122,23 +122,38 @@ pub fn check_q(model: &Model, q: &[f64]) -> Result<(), FkError> {
 pub fn forward_kinematics_unchecked(model: &Model, ws: &mut Workspace, q: &[f64]) {
     debug_assert_eq!(q.len(), model.dof());
     ws.q.copy_from_slice(q);
-    chain_frames(model, q, model.dof(), ws);
+    chain_frames(model, q, ws);
     ws.tcp = ws.link_frames[model.dof() - 1] * model.last_link_to_tcp();
 }
 
-/// Joint frames, link frames and axes of joints `0..upto` only (for solvers that fix the
-/// first joints before the last ones are known).
-pub(crate) fn chain_frames(model: &Model, q: &[f64], upto: usize, ws: &mut Workspace) {
+/// Joint frames, link frames and axes of every joint.
+fn chain_frames(model: &Model, q: &[f64], ws: &mut Workspace) {
     let mut parent = *model.base();
-    for (i, joint) in model.joints().iter().enumerate().take(upto) {
+    for (i, joint) in model.joints().iter().enumerate() {
         let jf = parent * joint.origin;
-        let rot = nalgebra::Rotation3::from_axis_angle(&joint.axis, q[i]);
-        let lf = Frame::from_parts(jf.translation, jf.rotation * rot);
+        let (s, c) = q[i].sin_cos();
+        let lf = rotate_joint(&jf, &joint.axis, c, s);
         ws.axes[i] = jf.rotation * joint.axis.into_inner();
         ws.joint_frames[i] = jf;
         ws.link_frames[i] = lf;
         parent = lf;
     }
+}
+
+/// `frame` rotated about its own `axis` by the angle whose cosine and sine are `c`, `s`
+/// (a joint's rotation). Axes along +z, the usual case, take a short path.
+pub(crate) fn rotate_joint(frame: &Frame, axis: &Unit<Vector3<f64>>, c: f64, s: f64) -> Frame {
+    let m = frame.rotation.matrix();
+    let rotated = if axis.x == 0.0 && axis.y == 0.0 && axis.z == 1.0 {
+        let (c0, c1) = (m.column(0), m.column(1));
+        Matrix3::from_columns(&[c0 * c + c1 * s, c1 * c - c0 * s, m.column(2).into_owned()])
+    } else {
+        // Rodrigues: R = c·I + s·[a]× + (1 − c)·a·aᵀ.
+        let a = axis.into_inner();
+        let r = Matrix3::identity() * c + a.cross_matrix() * s + a * a.transpose() * (1.0 - c);
+        m * r
+    };
+    Frame::from_parts(frame.translation, Rotation3::from_matrix_unchecked(rotated))
 }
 
 /// The geometric Jacobian of the TCP into the workspace: column i is

@@ -22,7 +22,7 @@
 //! forward_kinematics(&model, &mut ws, &[0.3, -1.2, 1.4, -1.0, 1.2, 0.5])?;
 //! let pose = *ws.tcp();
 //! let mut sols = IkSolutions::new();
-//! dec.inverse_kinematics(&model, &mut ws, &pose, &mut sols)?;
+//! dec.inverse_kinematics(&model, &pose, &mut sols)?;
 //! assert_eq!(sols.as_slice().len(), 8);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```

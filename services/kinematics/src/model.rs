@@ -36,7 +36,10 @@ impl JointLimits {
     /// `None` when no such value exists.
     #[must_use]
     pub fn wrap(&self, q: f64) -> Option<f64> {
-        use std::f64::consts::TAU;
+        use std::f64::consts::{PI, TAU};
+        if q.abs() <= PI && self.contains(q) {
+            return Some(q);
+        }
         let principal = q - TAU * (q / TAU).round();
         [principal, principal - TAU, principal + TAU]
             .into_iter()

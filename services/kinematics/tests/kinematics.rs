@@ -175,12 +175,8 @@ fn urdf_gives_the_same_results_as_the_builtin_dh_model() {
         if tcp_det.abs() < 1e-3 || da.det().abs() < 1e-3 {
             continue;
         }
-        dec_a
-            .inverse_kinematics(&dh, &mut wa, &ta, &mut sa)
-            .unwrap();
-        dec_b
-            .inverse_kinematics(&urdf, &mut wb, &ta, &mut sb)
-            .unwrap();
+        dec_a.inverse_kinematics(&dh, &ta, &mut sa).unwrap();
+        dec_b.inverse_kinematics(&urdf, &ta, &mut sb).unwrap();
         assert_eq!(sa.as_slice().len(), sb.as_slice().len());
         for s in sa.as_slice() {
             assert!(
@@ -410,7 +406,7 @@ fn ik_round_trip_on_ten_thousand_random_poses() {
         for _ in 0..n {
             let q = random_q(&mut rng);
             let target = fk(&model, &mut ws, &q);
-            dec.inverse_kinematics(&model, &mut ws, &target, &mut sols)
+            dec.inverse_kinematics(&model, &target, &mut sols)
                 .unwrap_or_else(|e| panic!("{name} {q:?}: {e}"));
             assert!(!sols.as_slice().is_empty());
             if sols.as_slice().len() == 8 {
@@ -445,22 +441,19 @@ fn ik_round_trip_on_ten_thousand_random_poses() {
 fn ik_rejects_unreachable_and_invalid_poses() {
     let model = builtin("ur10e").unwrap();
     let dec = DecoupledModel::new(&model).unwrap();
-    let mut ws = Workspace::new(&model);
     let mut sols = IkSolutions::new();
     let far = Frame::translation(3.0, 0.0, 0.5);
-    let e = dec
-        .inverse_kinematics(&model, &mut ws, &far, &mut sols)
-        .unwrap_err();
+    let e = dec.inverse_kinematics(&model, &far, &mut sols).unwrap_err();
     assert!(matches!(e, IkError::OutOfReach { .. }), "{e}");
     assert!(sols.as_slice().is_empty());
     let axis = Frame::translation(0.0, 0.0, 0.5);
     let e = dec
-        .inverse_kinematics(&model, &mut ws, &axis, &mut sols)
+        .inverse_kinematics(&model, &axis, &mut sols)
         .unwrap_err();
     assert!(matches!(e, IkError::InsideShoulderOffset { .. }), "{e}");
     let nan = Frame::translation(f64::NAN, 0.0, 0.5);
     assert_eq!(
-        dec.inverse_kinematics(&model, &mut ws, &nan, &mut sols),
+        dec.inverse_kinematics(&model, &nan, &mut sols),
         Err(IkError::NonFinite)
     );
     let mut skew = Frame::translation(0.5, 0.2, 0.5);
@@ -468,7 +461,7 @@ fn ik_rejects_unreachable_and_invalid_poses() {
         1.0, 0.1, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0,
     ));
     assert!(matches!(
-        dec.inverse_kinematics(&model, &mut ws, &skew, &mut sols),
+        dec.inverse_kinematics(&model, &skew, &mut sols),
         Err(IkError::NotARotation { .. })
     ));
 }

@@ -589,8 +589,8 @@ impl Angle {
     /// perpendicular to the axis): Paden–Kahan subproblem 1.
     fn between(a: &Vector3<f64>, from: &Vector3<f64>, to: &Vector3<f64>) -> Self {
         debug_assert!((a.norm() - 1.0).abs() < 1e-9);
-        let f = from - a * from.dot(&a);
-        let t = to - a * to.dot(&a);
+        let f = from - a * from.dot(a);
+        let t = to - a * to.dot(a);
         Self::of(f.dot(&t), a.dot(&f.cross(&t)))
     }
 

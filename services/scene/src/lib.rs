@@ -1,0 +1,1 @@
+//! dapf-scene

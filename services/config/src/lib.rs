@@ -1,0 +1,3 @@
+//! The typed schema of dapf's TOML configuration.
+
+pub mod apf;

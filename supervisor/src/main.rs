@@ -3,6 +3,7 @@
 //! Exit codes: 0 success; 1 the command ran but some input had no answer (an unreachable
 //! pose); 2 bad arguments or input. A closed output pipe ends the command quietly.
 
+mod apf_eval;
 mod kin;
 
 use std::process::ExitCode;
@@ -21,12 +22,15 @@ struct Cli {
 enum Command {
     /// Kinematics tools: fk, ik, jacobian, singularity, singularity-study.
     Kin(kin::KinArgs),
+    /// APF controller tools: eval (one step per JSON scene).
+    Apf(apf_eval::ApfArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Kin(args) => kin::run(args),
+        Command::Apf(args) => apf_eval::run(args),
     };
     match result {
         Ok(code) => code,

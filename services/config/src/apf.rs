@@ -1,1 +1,376 @@
-//! The  section.
+//! The `[apf]` section: parameters of the DLS-APF and d-APF controllers (thesis ch. 5–6),
+//! with DESIGN.md's defaults. Every key may change between two controller steps.
+
+use serde::{Deserialize, Serialize};
+
+/// Which controller computes the repulsion and the limits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerKind {
+    /// The dual APF: obstacle and singularity avoidance on the decoupled model (ch. 6).
+    #[default]
+    Dapf,
+    /// The reference DLS-APF: obstacle avoidance with a weighted damped least-squares
+    /// inverse of the TCP Jacobian (ch. 5).
+    Dls,
+}
+
+/// Direction of the singularity repulsion of one joint (eq. 6.10–6.13).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum SingularDirection {
+    /// Away from the singular set: the direction that lowers d_sing (DESIGN.md's default).
+    #[default]
+    Away,
+    /// Against the joint's current velocity (the thesis's wording).
+    OpposeVelocity,
+}
+
+/// Control points along the links (thesis Fig. 5.5).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlPointsSection {
+    /// Points per link, base to tip; link i's points sit at fractions k/n, k = 1..=n, of
+    /// the way from joint i to joint i+1 (the last link ends at the TCP).
+    pub per_link: Vec<u8>,
+    /// Also a control point at the TCP (the one whose region of interest drives the
+    /// repulsion, eq. 5.10–5.11).
+    pub tcp: bool,
+}
+
+impl Default for ControlPointsSection {
+    fn default() -> Self {
+        Self {
+            per_link: vec![0, 4, 4, 1, 1, 1],
+            tcp: true,
+        }
+    }
+}
+
+/// The singularity potential of the d-APF (eq. 6.4–6.13).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SingularitySection {
+    /// ρ0_s: centre of the risk sigmoid (eq. 6.8).
+    pub rho0: f64,
+    /// α_s > 0: steepness of the risk sigmoid.
+    pub alpha: f64,
+    /// l_t: risk is 0 below this singularity distance.
+    pub lower: f64,
+    /// u_t: risk is 1 above this singularity distance.
+    pub upper: f64,
+    /// v_sing,max, m/s: largest singularity repulsion at the joint's characteristic length.
+    pub v_max_m_s: f64,
+    /// Direction of the per-joint repulsion.
+    pub direction: SingularDirection,
+}
+
+impl Default for SingularitySection {
+    fn default() -> Self {
+        // Fig. 6.3's values: continuous at both thresholds.
+        Self {
+            rho0: 0.944,
+            alpha: 100.0,
+            lower: 0.890,
+            upper: 0.998,
+            v_max_m_s: 0.2,
+            direction: SingularDirection::Away,
+        }
+    }
+}
+
+/// Damping of the DLS-APF's weighted damped least squares (eq. 5.13–5.15).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DlsSection {
+    /// ε: smallest singular value below which damping starts.
+    pub singular_value_threshold: f64,
+    /// λ_max: damping at an exact singularity.
+    pub max_damping: f64,
+    /// Joint-space weights (one per joint; empty = all 1).
+    pub joint_weights: Vec<f64>,
+}
+
+impl Default for DlsSection {
+    fn default() -> Self {
+        Self {
+            singular_value_threshold: 0.05,
+            max_damping: 0.05,
+            joint_weights: Vec::new(),
+        }
+    }
+}
+
+/// All APF parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ApfSection {
+    /// Which controller runs.
+    pub controller: ControllerKind,
+    /// ρ, m: distances above it are ignored; the risk sigmoid's reference distance (eq. 5.6).
+    pub rho_m: f64,
+    /// α: steepness of the obstacle risk and repulsion sigmoids (eq. 5.6, 5.11).
+    pub alpha: f64,
+    /// v_max, m/s: largest repulsive TCP speed (eq. 5.11).
+    pub v_max_m_s: f64,
+    /// Add Flacco's pivoting term (footnote 16 of ch. 5) to the repulsion.
+    pub pivoting: bool,
+    /// Gain of the pivoting term, s (multiplies the turn rate of the repulsion direction).
+    pub pivot_gain_s: f64,
+    /// Safe joint speeds q̇max, rad/s, one per joint; empty = the robot's own limits.
+    /// Never above the robot's limits (clamped).
+    pub safe_speed_rad_s: Vec<f64>,
+    /// Fraction of the safe speeds allowed while the scene is unknown (no fresh frame).
+    pub scene_unknown_speed_scale: f64,
+    /// Control points.
+    pub control_points: ControlPointsSection,
+    /// Singularity potential (d-APF).
+    pub singularity: SingularitySection,
+    /// Damped least squares (DLS-APF).
+    pub dls: DlsSection,
+}
+
+impl Default for ApfSection {
+    fn default() -> Self {
+        Self {
+            controller: ControllerKind::Dapf,
+            rho_m: 0.4,
+            alpha: 6.0,
+            v_max_m_s: 0.6,
+            pivoting: false,
+            pivot_gain_s: 0.1,
+            safe_speed_rad_s: Vec::new(),
+            scene_unknown_speed_scale: 0.1,
+            control_points: ControlPointsSection::default(),
+            singularity: SingularitySection::default(),
+            dls: DlsSection::default(),
+        }
+    }
+}
+
+/// An `[apf]` value out of range: names the key, the value and what is allowed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("apf.{key} = {value}: {allowed}")]
+pub struct ApfParamError {
+    /// Dotted key below `apf`.
+    pub key: String,
+    /// The offending value, as text.
+    pub value: String,
+    /// What would be accepted.
+    pub allowed: String,
+}
+
+impl ApfSection {
+    /// Checks every value against its range. `dof` is the robot's joint count.
+    pub fn validate(&self, dof: usize) -> Result<(), ApfParamError> {
+        let err = |key: &str, value: String, allowed: &str| ApfParamError {
+            key: key.to_string(),
+            value,
+            allowed: allowed.to_string(),
+        };
+        let positive = |key: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(err(key, v.to_string(), "must be finite and > 0"))
+            }
+        };
+        let non_negative = |key: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(err(key, v.to_string(), "must be finite and >= 0"))
+            }
+        };
+        positive("rho_m", self.rho_m)?;
+        positive("alpha", self.alpha)?;
+        non_negative("v_max_m_s", self.v_max_m_s)?;
+        non_negative("pivot_gain_s", self.pivot_gain_s)?;
+        let s = self.scene_unknown_speed_scale;
+        if !(0.0..=1.0).contains(&s) {
+            return Err(err(
+                "scene_unknown_speed_scale",
+                s.to_string(),
+                "must lie in [0, 1]",
+            ));
+        }
+        if !self.safe_speed_rad_s.is_empty() {
+            if self.safe_speed_rad_s.len() != dof {
+                return Err(err(
+                    "safe_speed_rad_s",
+                    format!("{:?}", self.safe_speed_rad_s),
+                    &format!("needs {dof} values (one per joint) or none"),
+                ));
+            }
+            for (i, v) in self.safe_speed_rad_s.iter().enumerate() {
+                non_negative(&format!("safe_speed_rad_s[{i}]"), *v)?;
+            }
+        }
+        let cp = &self.control_points;
+        if cp.per_link.len() != dof {
+            return Err(err(
+                "control_points.per_link",
+                format!("{:?}", cp.per_link),
+                &format!("needs {dof} counts, one per link"),
+            ));
+        }
+        let total: usize =
+            cp.per_link.iter().map(|n| usize::from(*n)).sum::<usize>() + usize::from(cp.tcp);
+        if total == 0 || total > MAX_CONTROL_POINTS {
+            return Err(err(
+                "control_points",
+                total.to_string(),
+                &format!("needs 1 to {MAX_CONTROL_POINTS} control points in all"),
+            ));
+        }
+        let sg = &self.singularity;
+        positive("singularity.alpha", sg.alpha)?;
+        non_negative("singularity.v_max_m_s", sg.v_max_m_s)?;
+        if !(sg.lower.is_finite()
+            && sg.upper.is_finite()
+            && 0.0 <= sg.lower
+            && sg.lower < sg.upper
+            && sg.upper <= 1.0)
+        {
+            return Err(err(
+                "singularity.lower/upper",
+                format!("{} / {}", sg.lower, sg.upper),
+                "need 0 <= lower < upper <= 1",
+            ));
+        }
+        if !(sg.rho0.is_finite() && sg.lower <= sg.rho0 && sg.rho0 <= sg.upper) {
+            return Err(err(
+                "singularity.rho0",
+                sg.rho0.to_string(),
+                "must lie between singularity.lower and singularity.upper",
+            ));
+        }
+        positive(
+            "dls.singular_value_threshold",
+            self.dls.singular_value_threshold,
+        )?;
+        positive("dls.max_damping", self.dls.max_damping)?;
+        if !self.dls.joint_weights.is_empty() {
+            if self.dls.joint_weights.len() != dof {
+                return Err(err(
+                    "dls.joint_weights",
+                    format!("{:?}", self.dls.joint_weights),
+                    &format!("needs {dof} values or none"),
+                ));
+            }
+            for (i, v) in self.dls.joint_weights.iter().enumerate() {
+                positive(&format!("dls.joint_weights[{i}]"), *v)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Most control points a configuration may ask for.
+pub const MAX_CONTROL_POINTS: usize = 32;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_match_design() {
+        let p = ApfSection::default();
+        p.validate(6).unwrap();
+        assert_eq!((p.rho_m, p.alpha, p.v_max_m_s), (0.4, 6.0, 0.6));
+        let s = &p.singularity;
+        assert_eq!(
+            (s.rho0, s.alpha, s.lower, s.upper),
+            (0.944, 100.0, 0.890, 0.998)
+        );
+        let n: usize = p
+            .control_points
+            .per_link
+            .iter()
+            .map(|n| usize::from(*n))
+            .sum();
+        assert_eq!(n + 1, 12, "12 control points by default");
+    }
+
+    #[test]
+    fn toml_overrides_and_unknown_keys() {
+        let p: ApfSection =
+            toml::from_str("controller = \"dls\"\nrho_m = 0.5\n[singularity]\nv_max_m_s = 0.1\n")
+                .unwrap();
+        assert_eq!(p.controller, ControllerKind::Dls);
+        assert_eq!(p.rho_m, 0.5);
+        assert_eq!(p.singularity.v_max_m_s, 0.1);
+        assert_eq!(p.alpha, 6.0);
+        let e = toml::from_str::<ApfSection>("rho = 0.5\n").unwrap_err();
+        assert!(e.to_string().contains("unknown field `rho`"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_values_name_their_key() {
+        let cases: Vec<(ApfSection, &str)> = vec![
+            (
+                ApfSection {
+                    rho_m: 0.0,
+                    ..Default::default()
+                },
+                "apf.rho_m = 0",
+            ),
+            (
+                ApfSection {
+                    alpha: f64::NAN,
+                    ..Default::default()
+                },
+                "apf.alpha = NaN",
+            ),
+            (
+                ApfSection {
+                    scene_unknown_speed_scale: 1.5,
+                    ..Default::default()
+                },
+                "apf.scene_unknown_speed_scale = 1.5",
+            ),
+            (
+                ApfSection {
+                    safe_speed_rad_s: vec![1.0; 5],
+                    ..Default::default()
+                },
+                "apf.safe_speed_rad_s",
+            ),
+            (
+                ApfSection {
+                    singularity: SingularitySection {
+                        lower: 0.99,
+                        upper: 0.9,
+                        ..Default::default()
+                    },
+                    ..Default::default()
+                },
+                "apf.singularity.lower/upper",
+            ),
+            (
+                ApfSection {
+                    control_points: ControlPointsSection {
+                        per_link: vec![0; 6],
+                        tcp: false,
+                    },
+                    ..Default::default()
+                },
+                "apf.control_points = 0",
+            ),
+            (
+                ApfSection {
+                    dls: DlsSection {
+                        joint_weights: vec![1.0, 1.0, 1.0, 1.0, 1.0, -1.0],
+                        ..Default::default()
+                    },
+                    ..Default::default()
+                },
+                "apf.dls.joint_weights[5] = -1",
+            ),
+        ];
+        for (p, expected) in cases {
+            let e = p.validate(6).unwrap_err().to_string();
+            assert!(e.starts_with(expected), "{e} vs {expected}");
+        }
+    }
+}

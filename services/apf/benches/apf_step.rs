@@ -1,0 +1,158 @@
+//! The APF step on a 640×480 obstacle frame with a person-sized obstacle near the arm and
+//! 12 control points: both controllers, with the preprocessed depth space and with the
+//! plain full-ROI scan in the same run (DESIGN.md budget: median ≤ 40 µs, max ≤ 250 µs over
+//! 10⁵ steps; ≥ 5× faster than the plain scan). Criterion gives the medians; a second pass
+//! prints median, p99 and max over 10⁵ single steps (10³ for the slow plain scan).
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use dapf_apf::{
+    ApfController, ApfInput, ApfOutput, ApfSection, ControllerKind, DistanceField, ReferenceScan,
+    Scene,
+};
+use dapf_depth_space::{Camera, DepthImage, DepthSpace, Intrinsics};
+use dapf_kinematics::{builtin, Frame};
+use dapf_scene::{RenderTarget, Renderer, SceneObject, Shape};
+use nalgebra::{Matrix3, Rotation3, Translation3, Vector3};
+
+const Q: [f64; 6] = [0.3, -1.2, 1.4, -1.0, 1.2, 0.5];
+
+fn camera() -> Camera {
+    // 3 m in front of the robot, looking at it along +y.
+    let r = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0);
+    Camera::new(
+        Intrinsics {
+            fx: 615.0,
+            fy: 615.0,
+            cx: 320.0,
+            cy: 240.0,
+            width: 640,
+            height: 480,
+        },
+        Frame::from_parts(
+            Translation3::from(Vector3::new(-0.5, -3.0, 0.8)),
+            Rotation3::from_matrix_unchecked(r),
+        ),
+        0.001,
+    )
+    .unwrap()
+}
+
+/// A person (capsule torso, ball head) standing 0.2–0.3 m from the forearm and the TCP.
+fn person_frame(camera: &Camera) -> Vec<u16> {
+    let shapes: Vec<Shape> = serde_json::from_str(
+        r#"[{"capsule":{"a":[-0.75,-0.95,0.0],"b":[-0.75,-0.95,1.25],"radius":0.18}},
+            {"sphere":{"center":[-0.75,-0.95,1.5],"radius":0.11}}]"#,
+    )
+    .unwrap();
+    let objects: Vec<SceneObject> = shapes
+        .into_iter()
+        .map(|s| SceneObject::new(s, [0, 255, 0], 1))
+        .collect();
+    let mut depth = vec![0u16; 640 * 480];
+    Renderer::new(camera)
+        .render(
+            &objects,
+            RenderTarget {
+                depth: &mut depth,
+                color: None,
+                labels: None,
+            },
+        )
+        .unwrap();
+    depth
+}
+
+fn bench(c: &mut Criterion) {
+    let cam = camera();
+    let depth = person_frame(&cam);
+    let image = DepthImage::new(640, 480, &depth).unwrap();
+    let mut space = DepthSpace::new(640, 480).unwrap();
+    space.update(&cam, &image).unwrap();
+    let reference = ReferenceScan {
+        camera: &cam,
+        image: &image,
+    };
+    let mut controller = ApfController::new(builtin("ur10e").unwrap()).unwrap();
+    let mut out = ApfOutput::default();
+    let mut t = 0u64;
+    let mut run = |params: &ApfSection, field: &dyn DistanceField, out: &mut ApfOutput| {
+        t += 2_000_000;
+        controller
+            .step(
+                params,
+                &ApfInput {
+                    t_ns: t,
+                    q: &Q,
+                    dq: &[0.0; 6],
+                    scene: Scene::Known(field),
+                },
+                out,
+            )
+            .unwrap();
+    };
+    let dapf = ApfSection::default();
+    let dls = ApfSection {
+        controller: ControllerKind::Dls,
+        ..Default::default()
+    };
+    // The scene must actually exercise the controller.
+    run(&dapf, &space, &mut out);
+    let near = out
+        .control_points()
+        .iter()
+        .filter(|cp| cp.d_min.is_finite())
+        .count();
+    assert!(
+        near >= 3,
+        "the person must be within ρ of several control points ({near})"
+    );
+    println!(
+        "scene: {near} of {} control points within rho, |v_rep| = {:.3} m/s",
+        out.n_control_points,
+        Vector3::from(out.tcp_repulsion).norm()
+    );
+
+    let mut g = c.benchmark_group("apf_step");
+    for (name, params) in [("dapf", &dapf), ("dls", &dls)] {
+        g.bench_function(format!("{name}/depth_space"), |b| {
+            b.iter(|| run(params, &space, black_box(&mut out)))
+        });
+        g.bench_function(format!("{name}/plain_scan"), |b| {
+            b.iter(|| run(params, &reference, black_box(&mut out)))
+        });
+    }
+    g.bench_function("depth_space_update_per_frame", |b| {
+        b.iter(|| space.update(&cam, black_box(&image)).unwrap())
+    });
+    g.finish();
+
+    let report = |name: &str, n: usize, f: &mut dyn FnMut()| {
+        let mut times = Vec::with_capacity(n);
+        for _ in 0..n {
+            let start = Instant::now();
+            f();
+            times.push(start.elapsed().as_nanos() as u64);
+        }
+        times.sort_unstable();
+        println!(
+            "{name:<28} median {:>8.1} µs   p99 {:>8.1} µs   max {:>8.1} µs   ({n} steps)",
+            times[n / 2] as f64 / 1e3,
+            times[n * 99 / 100] as f64 / 1e3,
+            times[n - 1] as f64 / 1e3
+        );
+    };
+    for (name, params) in [("dapf", &dapf), ("dls", &dls)] {
+        report(&format!("{name}/depth_space"), 100_000, &mut || {
+            run(params, &space, &mut out)
+        });
+        report(&format!("{name}/plain_scan"), 1_000, &mut || {
+            run(params, &reference, &mut out)
+        });
+    }
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

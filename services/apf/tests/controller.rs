@@ -1,0 +1,529 @@
+//! The controller step against an analytic obstacle (a sphere whose distance field is exact),
+//! so every number can be computed by hand.
+
+// Joint loops index several per-joint arrays at once.
+#![allow(clippy::needless_range_loop)]
+
+use dapf_apf::*;
+use dapf_depth_space::{DistanceQuery, PointDistance};
+use dapf_kinematics::{builtin, forward_kinematics, tcp_jacobian, DecoupledModel, Workspace};
+use nalgebra::{Matrix6, Vector3, Vector6};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// The exact distance field of one sphere: the nearest point is the only "pixel".
+struct SphereField {
+    center: Vector3<f64>,
+    radius: f64,
+}
+
+impl DistanceField for SphereField {
+    fn distance(&self, q: &DistanceQuery) -> PointDistance {
+        let v = q.point - self.center;
+        let d = (v.norm() - self.radius).max(0.0);
+        if d > q.rho_m {
+            return PointDistance {
+                d_min_m: f64::INFINITY,
+                nearest: Vector3::zeros(),
+                mean: Vector3::zeros(),
+                count: 0,
+            };
+        }
+        let away = v.normalize() * d;
+        PointDistance {
+            d_min_m: d,
+            nearest: away,
+            mean: if q.mean { away } else { Vector3::zeros() },
+            count: 1,
+        }
+    }
+}
+
+const Q: [f64; 6] = [0.3, -1.2, 1.4, -1.0, 1.2, 0.5];
+
+fn controller() -> ApfController {
+    ApfController::new(builtin("ur10e").unwrap()).unwrap()
+}
+
+fn tcp(q: &[f64; 6]) -> Vector3<f64> {
+    let m = builtin("ur10e").unwrap();
+    let mut ws = Workspace::new(&m);
+    forward_kinematics(&m, &mut ws, q).unwrap();
+    ws.tcp().translation.vector
+}
+
+fn step(
+    c: &mut ApfController,
+    p: &ApfSection,
+    q: &[f64; 6],
+    field: Option<&dyn DistanceField>,
+) -> ApfOutput {
+    let mut out = ApfOutput::default();
+    let scene = match field {
+        Some(f) => Scene::Known(f),
+        None => Scene::Unknown,
+    };
+    c.step(
+        p,
+        &ApfInput {
+            t_ns: 0,
+            q,
+            dq: &[0.0; 6],
+            scene,
+        },
+        &mut out,
+    )
+    .unwrap();
+    out
+}
+
+fn robot_speed() -> [f64; 6] {
+    let m = builtin("ur10e").unwrap();
+    std::array::from_fn(|j| m.joints()[j].limits.velocity_rad_s)
+}
+
+fn far() -> SphereField {
+    SphereField {
+        center: Vector3::new(10.0, 10.0, 10.0),
+        radius: 0.1,
+    }
+}
+
+#[test]
+fn no_obstacle_means_no_repulsion_and_the_robots_own_limits() {
+    for kind in [ControllerKind::Dapf, ControllerKind::Dls] {
+        let p = ApfSection {
+            controller: kind,
+            ..Default::default()
+        };
+        let mut c = controller();
+        let out = step(&mut c, &p, &Q, Some(&far()));
+        assert_eq!(out.q_dot_rep, [0.0; 6]);
+        assert_eq!(out.tcp_repulsion, [0.0; 3]);
+        assert_eq!(out.f_act, 0.0);
+        let speed = robot_speed();
+        for j in 0..6 {
+            assert_eq!(out.q_dot_max[j], speed[j], "{kind:?} joint {j}");
+            assert_eq!(out.q_dot_min[j], -speed[j]);
+        }
+        assert_eq!(out.n_control_points, 12);
+        assert!(out
+            .control_points()
+            .iter()
+            .all(|cp| cp.d_min.is_infinite() && cp.f_obs == 0.0));
+    }
+}
+
+#[test]
+fn scene_unknown_limits_speed_and_repels_nothing() {
+    let p = ApfSection {
+        scene_unknown_speed_scale: 0.25,
+        ..Default::default()
+    };
+    let mut c = controller();
+    let out = step(&mut c, &p, &Q, None);
+    assert!(out.scene_unknown);
+    assert_eq!(out.q_dot_rep, [0.0; 6]);
+    let speed = robot_speed();
+    for j in 0..6 {
+        assert!((out.q_dot_max[j] - 0.25 * speed[j]).abs() < 1e-15);
+        assert!((out.q_dot_min[j] + 0.25 * speed[j]).abs() < 1e-15);
+    }
+}
+
+#[test]
+fn tcp_repulsion_is_eq_5_11_pointing_away() {
+    let p = ApfSection::default();
+    let t = tcp(&Q);
+    let dir = Vector3::new(0.3, -0.5, 0.8).normalize();
+    for d in [0.05, 0.1, 0.2, 0.3, 0.39] {
+        let field = SphereField {
+            center: t - dir * (d + 0.1),
+            radius: 0.1,
+        };
+        let mut c = controller();
+        let out = step(&mut c, &p, &Q, Some(&field));
+        let v = Vector3::from(out.tcp_repulsion);
+        let expected = repulsion_magnitude(d, p.rho_m, p.alpha, p.v_max_m_s);
+        assert!((v.norm() - expected).abs() < 1e-9, "d = {d}");
+        assert!(
+            (v.normalize() - dir).norm() < 1e-9,
+            "points away from the obstacle"
+        );
+        assert_eq!(out.f_act, 1.0);
+        let tcp_cp = out.control_points().last().unwrap();
+        assert_eq!(tcp_cp.link, TCP_LINK);
+        assert!((tcp_cp.d_min - d).abs() < 1e-9);
+        assert!((tcp_cp.f_obs - obstacle_risk(d, p.rho_m, p.alpha)).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn repulsion_grows_monotonically_as_the_obstacle_approaches() {
+    let p = ApfSection::default();
+    let t = tcp(&Q);
+    let dir = Vector3::new(-0.2, 0.9, 0.1).normalize();
+    let mut last = 0.0;
+    for k in (0..40).rev() {
+        let d = 0.01 * f64::from(k);
+        let field = SphereField {
+            center: t - dir * (d + 0.05),
+            radius: 0.05,
+        };
+        let mut c = controller();
+        let out = step(&mut c, &p, &Q, Some(&field));
+        let n = Vector3::from(out.tcp_repulsion).norm();
+        assert!(n >= last, "d = {d}: {n} < {last}");
+        last = n;
+    }
+}
+
+#[test]
+fn limits_follow_eq_5_8_per_direction() {
+    // An obstacle next to the elbow: joints whose positive motion brings the elbow's control
+    // point closer lose their positive speed in proportion to the risk; the other direction
+    // keeps the full safe speed.
+    let p = ApfSection {
+        controller: ControllerKind::Dls,
+        ..Default::default()
+    };
+    let m = builtin("ur10e").unwrap();
+    let mut ws = Workspace::new(&m);
+    forward_kinematics(&m, &mut ws, &Q).unwrap();
+    let elbow = ws.axis_point(2);
+    let d = 0.15;
+    let field = SphereField {
+        center: elbow + Vector3::new(0.0, 0.0, d + 0.05),
+        radius: 0.05,
+    };
+    let mut c = controller();
+    let out = step(&mut c, &p, &Q, Some(&field));
+    let f = obstacle_risk(d, p.rho_m, p.alpha);
+    let elbow_cp = out
+        .control_points()
+        .iter()
+        .find(|cp| cp.link == 1 && (Vector3::from(cp.position) - elbow).norm() < 1e-9)
+        .expect("a control point at the elbow");
+    assert!((elbow_cp.d_min - d).abs() < 1e-9);
+    assert!((elbow_cp.f_obs - f).abs() < 1e-12);
+    let speed = robot_speed();
+    // The obstacle is straight above the elbow: joint 2 (shoulder lift) moves the elbow
+    // towards it in one direction, so that direction loses at least the elbow's risk share
+    // (eq. 5.8) while the other keeps more. (Joint 1 moves the elbow horizontally,
+    // perpendicular to d̂: s ≈ 0, the elbow does not limit it.)
+    {
+        let j = 1;
+        let (hi, lo) = (out.q_dot_max[j], -out.q_dot_min[j]);
+        let limited = hi.min(lo);
+        assert!(
+            limited <= speed[j] * (1.0 - f) + 1e-9,
+            "joint {j}: {lo}, {hi}"
+        );
+        assert!(
+            hi.max(lo) > limited,
+            "joint {j}: only one direction approaches the obstacle"
+        );
+    }
+}
+
+#[test]
+fn dls_maps_with_the_tcp_jacobian() {
+    let p = ApfSection {
+        controller: ControllerKind::Dls,
+        ..Default::default()
+    };
+    let t = tcp(&Q);
+    let field = SphereField {
+        center: t + Vector3::new(0.0, 0.25, 0.0),
+        radius: 0.1,
+    };
+    let mut c = controller();
+    let out = step(&mut c, &p, &Q, Some(&field));
+    let m = builtin("ur10e").unwrap();
+    let mut ws = Workspace::new(&m);
+    forward_kinematics(&m, &mut ws, &Q).unwrap();
+    tcp_jacobian(&m, &mut ws);
+    let j = Matrix6::from_iterator(ws.jacobian().iter().copied());
+    let x = j * Vector6::from(out.q_dot_rep);
+    let v = Vector3::from(out.tcp_repulsion);
+    // Far from singular: wDLS is undamped, so J·q̇ = [v; 0] (eq. 5.9).
+    assert!((x.fixed_rows::<3>(0) - v).norm() < 1e-9);
+    assert!(x.fixed_rows::<3>(3).norm() < 1e-9);
+    assert!(v.norm() > 0.0);
+}
+
+#[test]
+fn dapf_maps_with_the_decoupled_inverse_and_keeps_orientation() {
+    let p = ApfSection::default();
+    let t = tcp(&Q);
+    let field = SphereField {
+        center: t + Vector3::new(0.0, 0.25, 0.0),
+        radius: 0.1,
+    };
+    let mut c = controller();
+    let out = step(&mut c, &p, &Q, Some(&field));
+    let m = builtin("ur10e").unwrap();
+    let dec = DecoupledModel::new(&m).unwrap();
+    let mut ws = Workspace::new(&m);
+    forward_kinematics(&m, &mut ws, &Q).unwrap();
+    let mut jd = Matrix6::zeros();
+    let _ = dec.jacobian(&ws, &mut jd);
+    let x = jd * Vector6::from(out.q_dot_rep);
+    // Far from every singular set there is no singularity repulsion: J·q̇ = [v; 0].
+    assert!(out.f_sing.iter().all(|f| *f == 0.0));
+    assert!((x.fixed_rows::<3>(0) - Vector3::from(out.tcp_repulsion)).norm() < 1e-9);
+    assert!(
+        x.fixed_rows::<3>(3).norm() < 1e-9,
+        "zero angular velocity: the tool keeps its orientation"
+    );
+    assert!(!out.damped_fallback);
+}
+
+#[test]
+fn dapf_pushes_each_arm_factor_away_from_zero() {
+    // Near the elbow (f) and the shoulder-model (h) singular sets, with an obstacle active,
+    // the singularity repulsion's share of q̇ moves the factor away from zero; the wrist (g)
+    // is kept off its singular set by the limits (its repulsion lives in the angular part).
+    let m = builtin("ur10e").unwrap();
+    let dec = DecoupledModel::new(&m).unwrap();
+    let mut ws = Workspace::new(&m);
+    let near_elbow = [0.3, -1.2, 0.15, -1.0, 1.2, 0.5];
+    // h(q2) = F0·cos q2 + F1·sin q2 vanishes at atan2(−F0, F1): B on joint 1's axis.
+    let h_at = |q2: f64, ws: &mut Workspace| {
+        forward_kinematics(&m, ws, &[0.3, q2, 1.4, -1.0, 1.2, 0.5]).unwrap();
+        dec.singularity(ws).h_q2q3
+    };
+    let (f0, f1) = (
+        h_at(0.0, &mut ws),
+        h_at(std::f64::consts::FRAC_PI_2, &mut ws),
+    );
+    let zero = (-f0).atan2(f1);
+    let q2 = if zero > 0.0 {
+        zero - std::f64::consts::PI
+    } else {
+        zero
+    } + 0.05;
+    let near_shoulder = [0.3, q2, 1.4, -1.0, 1.2, 0.5];
+    for (q, joint) in [(near_elbow, 2usize), (near_shoulder, 1usize)] {
+        forward_kinematics(&m, &mut ws, &q).unwrap();
+        let s = dec.singularity(&ws);
+        assert!(
+            s.d_sing[joint] > 0.95,
+            "joint {joint}: d_sing {}",
+            s.d_sing[joint]
+        );
+        let t = ws.tcp().translation.vector;
+        let field = SphereField {
+            center: t + Vector3::new(0.0, 0.0, 0.3),
+            radius: 0.1,
+        };
+        let with = ApfSection::default();
+        let without = ApfSection {
+            singularity: SingularitySection {
+                v_max_m_s: 0.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let a = step(&mut controller(), &with, &q, Some(&field));
+        let b = step(&mut controller(), &without, &q, Some(&field));
+        assert_eq!(a.f_act, 1.0);
+        assert!(a.f_sing[joint] > 0.5);
+        let dq = a.q_dot_rep[joint] - b.q_dot_rep[joint];
+        // d(d_sing)/dt = gradient·q̇: the repulsion lowers the singularity distance.
+        assert!(
+            dq * s.d_sing_gradient[joint] < 0.0,
+            "joint {joint}: Δq̇ {dq}, gradient {}",
+            s.d_sing_gradient[joint]
+        );
+        // And the direction towards the singular set is limited.
+        let towards = if s.d_sing_gradient[joint] > 0.0 {
+            a.q_dot_max[joint]
+        } else {
+            -a.q_dot_min[joint]
+        };
+        assert!(towards < robot_speed()[joint] * (1.0 - a.f_sing[joint]) + 1e-12);
+    }
+    // Wrist: q5 close to 0.
+    let q = [0.3, -1.2, 1.4, -1.0, 0.08, 0.5];
+    let out = step(&mut controller(), &ApfSection::default(), &q, Some(&far()));
+    forward_kinematics(&m, &mut ws, &q).unwrap();
+    let s = dec.singularity(&ws);
+    let towards = if s.d_sing_gradient[4] > 0.0 {
+        out.q_dot_max[4]
+    } else {
+        -out.q_dot_min[4]
+    };
+    assert!(out.f_sing[4] > 0.9);
+    assert!(
+        towards < 0.1 * robot_speed()[4],
+        "motion towards q5 = 0 is nearly blocked: {towards}"
+    );
+    // The DLS-APF has no singularity term.
+    let dls = ApfSection {
+        controller: ControllerKind::Dls,
+        ..Default::default()
+    };
+    let out = step(&mut controller(), &dls, &q, Some(&far()));
+    assert_eq!(out.q_dot_max[4], robot_speed()[4]);
+}
+
+#[test]
+fn limits_never_wider_than_the_robots_and_never_nan() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let speed = robot_speed();
+    let mut c = controller();
+    for k in 0..3000 {
+        let mut q: [f64; 6] = std::array::from_fn(|_| rng.random_range(-6.0..6.0));
+        // Exact singular configurations too.
+        match k % 5 {
+            0 => q[2] = 0.0,
+            1 => q[4] = 0.0,
+            _ => {}
+        }
+        let dq: [f64; 6] = std::array::from_fn(|_| rng.random_range(-3.0..3.0));
+        let t = tcp(&q);
+        let field = SphereField {
+            center: t + Vector3::from_fn(|_, _| rng.random_range(-0.5..0.5)),
+            radius: rng.random_range(0.01..0.3),
+        };
+        let p = ApfSection {
+            controller: if k % 2 == 0 {
+                ControllerKind::Dapf
+            } else {
+                ControllerKind::Dls
+            },
+            rho_m: rng.random_range(0.1..0.8),
+            alpha: rng.random_range(1.0..12.0),
+            pivoting: k % 3 == 0,
+            safe_speed_rad_s: if k % 4 == 0 { vec![10.0; 6] } else { vec![] },
+            ..Default::default()
+        };
+        let mut out = ApfOutput::default();
+        c.step(
+            &p,
+            &ApfInput {
+                t_ns: k * 2_000_000,
+                q: &q,
+                dq: &dq,
+                scene: Scene::Known(&field),
+            },
+            &mut out,
+        )
+        .unwrap();
+        for j in 0..6 {
+            assert!(out.q_dot_rep[j].is_finite());
+            assert!(out.q_dot_min[j] <= 0.0 && out.q_dot_max[j] >= 0.0);
+            assert!(
+                out.q_dot_max[j] <= speed[j] && out.q_dot_min[j] >= -speed[j],
+                "{k} {j}"
+            );
+            assert!(out.d_sing[j].is_finite() && out.f_sing[j].is_finite());
+        }
+        assert!(Vector3::from(out.tcp_repulsion).norm() <= p.v_max_m_s + 1e-12);
+    }
+}
+
+#[test]
+fn parameters_change_between_steps() {
+    let t = tcp(&Q);
+    let field = SphereField {
+        center: t + Vector3::new(0.0, 0.0, 0.35),
+        radius: 0.1,
+    };
+    let mut c = controller();
+    let a = step(&mut c, &ApfSection::default(), &Q, Some(&field));
+    let p = ApfSection {
+        rho_m: 0.2,
+        control_points: ControlPointsSection {
+            per_link: vec![0, 2, 2, 0, 0, 0],
+            tcp: true,
+        },
+        ..Default::default()
+    };
+    let b = step(&mut c, &p, &Q, Some(&field));
+    assert!(Vector3::from(a.tcp_repulsion).norm() > 0.0);
+    assert_eq!(b.tcp_repulsion, [0.0; 3], "0.25 m is beyond the new ρ");
+    assert_eq!(b.n_control_points, 5);
+    let c2 = step(&mut c, &ApfSection::default(), &Q, Some(&field));
+    assert_eq!(c2, a, "back to the first parameters, the same output");
+}
+
+#[test]
+fn bad_input_is_rejected_with_a_stop() {
+    let mut c = controller();
+    let mut out = ApfOutput::default();
+    let mut q = Q;
+    q[3] = f64::NAN;
+    let e = c
+        .step(
+            &ApfSection::default(),
+            &ApfInput {
+                t_ns: 0,
+                q: &q,
+                dq: &[0.0; 6],
+                scene: Scene::Unknown,
+            },
+            &mut out,
+        )
+        .unwrap_err();
+    assert_eq!(e.to_string(), "q[3] = NaN is not finite");
+    assert_eq!((out.q_dot_min, out.q_dot_max), ([0.0; 6], [0.0; 6]));
+    let bad = ApfSection {
+        rho_m: -1.0,
+        ..Default::default()
+    };
+    let e = c
+        .step(
+            &bad,
+            &ApfInput {
+                t_ns: 0,
+                q: &Q,
+                dq: &[0.0; 6],
+                scene: Scene::Unknown,
+            },
+            &mut out,
+        )
+        .unwrap_err();
+    assert!(e.to_string().starts_with("apf.rho_m = -1"), "{e}");
+}
+
+#[test]
+fn pivoting_adds_the_turn_rate_of_the_repulsion() {
+    let t = tcp(&Q);
+    let p = ApfSection {
+        pivoting: true,
+        pivot_gain_s: 0.01,
+        ..Default::default()
+    };
+    let mut c = controller();
+    let mut out = ApfOutput::default();
+    let mut directions = Vec::new();
+    for k in 0..3u32 {
+        let angle = 0.2 * f64::from(k);
+        let dir = Vector3::new(angle.cos(), angle.sin(), 0.0);
+        let field = SphereField {
+            center: t - dir * 0.3,
+            radius: 0.1,
+        };
+        c.step(
+            &p,
+            &ApfInput {
+                t_ns: u64::from(k) * 100_000_000,
+                q: &Q,
+                dq: &[0.0; 6],
+                scene: Scene::Known(&field),
+            },
+            &mut out,
+        )
+        .unwrap();
+        directions.push((dir, Vector3::from(out.tcp_repulsion)));
+    }
+    // First step: no history, pure eq. 5.11. Later: tilted towards the turn.
+    assert!((directions[0].1.normalize() - directions[0].0).norm() < 1e-9);
+    let (dir, v) = directions[2];
+    let turn = (dir - directions[1].0) / 0.1;
+    let magnitude = repulsion_magnitude(0.2, p.rho_m, p.alpha, p.v_max_m_s);
+    let expected = dir * magnitude + turn * (p.pivot_gain_s * magnitude);
+    assert!((v - expected).norm() < 1e-9, "{v} vs {expected}");
+}

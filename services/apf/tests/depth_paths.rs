@@ -1,0 +1,231 @@
+//! The step on rendered depth frames: the preprocessed depth space and the plain scan give
+//! the same controller output, and a step allocates nothing.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use dapf_apf::*;
+use dapf_depth_space::{Camera, DepthImage, DepthSpace, Intrinsics};
+use dapf_kinematics::{builtin, forward_kinematics, Frame, Workspace};
+use dapf_scene::{RenderTarget, Renderer, SceneObject, Shape, Sphere};
+use nalgebra::{Matrix3, Rotation3, Translation3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Counts this thread's allocations (other tests run on other threads).
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.with(|c| c.set(c.get() + 1));
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn camera(rng: &mut ChaCha8Rng) -> Camera {
+    // Looking at the robot along +y from 2.5–3.5 m, jittered.
+    let r = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0);
+    let jitter = Rotation3::from_euler_angles(
+        rng.random_range(-0.1..0.1),
+        rng.random_range(-0.1..0.1),
+        rng.random_range(-0.1..0.1),
+    );
+    Camera::new(
+        Intrinsics {
+            fx: 615.0,
+            fy: 615.0,
+            cx: 320.0,
+            cy: 240.0,
+            width: 640,
+            height: 480,
+        },
+        Frame::from_parts(
+            Translation3::new(-0.5, -rng.random_range(2.5..3.5), 0.8),
+            Rotation3::from_matrix_unchecked(r) * jitter,
+        ),
+        0.001,
+    )
+    .unwrap()
+}
+
+fn render(camera: &Camera, shapes: &[Shape]) -> Vec<u16> {
+    let objects: Vec<SceneObject> = shapes
+        .iter()
+        .map(|s| SceneObject::new(*s, [0, 255, 0], 1))
+        .collect();
+    let mut depth = vec![0u16; 640 * 480];
+    Renderer::new(camera)
+        .render(&objects, RenderTarget::depth(&mut depth))
+        .unwrap();
+    depth
+}
+
+fn tcp(q: &[f64; 6]) -> Vector3<f64> {
+    let m = builtin("ur10e").unwrap();
+    let mut ws = Workspace::new(&m);
+    forward_kinematics(&m, &mut ws, q).unwrap();
+    ws.tcp().translation.vector
+}
+
+#[test]
+fn fast_and_reference_distance_paths_give_the_same_step() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut fast_ctl = ApfController::new(builtin("ur10e").unwrap()).unwrap();
+    let mut ref_ctl = ApfController::new(builtin("ur10e").unwrap()).unwrap();
+    let mut repelled = 0;
+    for k in 0..60 {
+        let cam = camera(&mut rng);
+        let q: [f64; 6] = [
+            rng.random_range(-0.5..0.8),
+            rng.random_range(-2.0..-0.8),
+            rng.random_range(0.5..2.0),
+            rng.random_range(-2.0..0.0),
+            rng.random_range(0.5..2.0),
+            rng.random_range(-1.0..1.0),
+        ];
+        let t = tcp(&q);
+        let shapes: Vec<Shape> = (0..rng.random_range(1..4))
+            .map(|_| {
+                Shape::Sphere(Sphere {
+                    center: (t + Vector3::from_fn(|_, _| rng.random_range(-0.4..0.4))).into(),
+                    radius: rng.random_range(0.05..0.2),
+                })
+            })
+            .collect();
+        let depth = render(&cam, &shapes);
+        let image = DepthImage::new(640, 480, &depth).unwrap();
+        let mut space = DepthSpace::new(640, 480).unwrap();
+        space.update(&cam, &image).unwrap();
+        let reference = ReferenceScan {
+            camera: &cam,
+            image: &image,
+        };
+        let params = ApfSection {
+            controller: if k % 2 == 0 {
+                ControllerKind::Dapf
+            } else {
+                ControllerKind::Dls
+            },
+            ..Default::default()
+        };
+        let (mut a, mut b) = (ApfOutput::default(), ApfOutput::default());
+        let input = |scene| ApfInput {
+            t_ns: k * 2_000_000,
+            q: &q,
+            dq: &[0.0; 6],
+            scene,
+        };
+        fast_ctl
+            .step(&params, &input(Scene::Known(&space)), &mut a)
+            .unwrap();
+        ref_ctl
+            .step(&params, &input(Scene::Known(&reference)), &mut b)
+            .unwrap();
+        let close = |x: &[f64], y: &[f64]| x.iter().zip(y).all(|(p, q)| (p - q).abs() < 1e-9);
+        assert!(
+            close(&a.q_dot_rep, &b.q_dot_rep),
+            "{k}: {:?} vs {:?}",
+            a.q_dot_rep,
+            b.q_dot_rep
+        );
+        assert!(
+            close(&a.q_dot_min, &b.q_dot_min) && close(&a.q_dot_max, &b.q_dot_max),
+            "{k}"
+        );
+        assert!(close(&a.tcp_repulsion, &b.tcp_repulsion), "{k}");
+        for (x, y) in a.control_points().iter().zip(b.control_points()) {
+            assert!(
+                x.d_min == y.d_min || (x.d_min - y.d_min).abs() < 1e-9,
+                "{k}"
+            );
+        }
+        if a.f_act > 0.0 || Vector3::from(a.tcp_repulsion).norm() > 0.0 {
+            repelled += 1;
+        }
+    }
+    assert!(
+        repelled > 10,
+        "the scenes must exercise the repulsion ({repelled})"
+    );
+}
+
+#[test]
+fn a_step_allocates_nothing() {
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let cam = camera(&mut rng);
+    let q = [0.3, -1.2, 1.4, -1.0, 1.2, 0.5];
+    let t = tcp(&q);
+    let depth = render(
+        &cam,
+        &[Shape::Sphere(Sphere {
+            center: (t + Vector3::new(0.0, -0.3, 0.0)).into(),
+            radius: 0.1,
+        })],
+    );
+    let image = DepthImage::new(640, 480, &depth).unwrap();
+    let mut space = DepthSpace::new(640, 480).unwrap();
+    let mut controller = ApfController::new(builtin("ur10e").unwrap()).unwrap();
+    let mut out = ApfOutput::default();
+    let params = [
+        ApfSection::default(),
+        ApfSection {
+            controller: ControllerKind::Dls,
+            pivoting: true,
+            ..Default::default()
+        },
+    ];
+    // Warm up once per parameter set, then count.
+    for p in &params {
+        space.update(&cam, &image).unwrap();
+        controller
+            .step(
+                p,
+                &ApfInput {
+                    t_ns: 0,
+                    q: &q,
+                    dq: &[0.0; 6],
+                    scene: Scene::Known(&space),
+                },
+                &mut out,
+            )
+            .unwrap();
+    }
+    let before = ALLOCATIONS.with(Cell::get);
+    for k in 0..200u64 {
+        let p = &params[(k % 2) as usize];
+        space.update(&cam, &image).unwrap();
+        let scene = if k % 7 == 0 {
+            Scene::Unknown
+        } else {
+            Scene::Known(&space)
+        };
+        controller
+            .step(
+                p,
+                &ApfInput {
+                    t_ns: k * 2_000_000,
+                    q: &q,
+                    dq: &[0.1; 6],
+                    scene,
+                },
+                &mut out,
+            )
+            .unwrap();
+    }
+    assert_eq!(
+        ALLOCATIONS.with(Cell::get) - before,
+        0,
+        "allocations inside update + step"
+    );
+    assert!(out.n_control_points == 12);
+}

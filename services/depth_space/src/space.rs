@@ -1,0 +1,703 @@
+//! The fast, exact depth-space distance: a per-frame block pyramid searched per query.
+//!
+//! [`DepthSpace::update`] copies each obstacle frame into 8×8 tiles and builds a quadtree of
+//! blocks, each with its non-empty pixel count, min/max raw depth and the exact integer sums
+//! `Σ raw`, `Σ u·raw`, `Σ v·raw`, `Σ u`, `Σ v` over its non-empty pixels.
+//!
+//! [`DepthSpace::query`] bounds, for each block, the distance from P to every obstacle
+//! point its pixels can yield: those points lie in the convex frustum chunk spanned by the
+//! block's clamped subpixels (eq. 5.4a–b) and depths `[max(min, p_d), max(max, p_d)]`
+//! (eq. 5.4c with occlusion). The lower bound is the distance to that chunk's axis-aligned
+//! box, the upper bound the farthest of its 8 vertices.
+//!
+//! - Nearest: best-first depth-first search; a block whose lower bound exceeds ρ or the best
+//!   distance so far (plus 1 nm of slack for rounding) cannot improve the answer and is
+//!   skipped. Leaves are evaluated per pixel with the reference's own expression.
+//! - Count and mean (eq. 5.10): a block beyond ρ is skipped; a block entirely within ρ
+//!   (upper bound below ρ − 1 nm) whose pixels share one clamp case in x and in y (entirely
+//!   left of, right of, or in P's column; likewise rows) and one occlusion case (all
+//!   occluded, or none) adds its sums in O(1), because there `P − O` is linear in
+//!   `u`, `v`, `raw`. The children of a block entirely within ρ need no more bounds, and
+//!   such a leaf with mixed cases is summed per pixel without distance checks. Leaves that
+//!   straddle ρ are evaluated per pixel with the reference's expression, so the count is
+//!   exact; the mean differs from the reference's only by summation order (~1e-15 m).
+//!
+//! Everything searched lives in fixed-size stack arrays: a query does not allocate.
+
+use crate::distance::{norm_sq, Probe, Rect};
+use crate::{Camera, DepthImage, DistanceQuery, PointDistance};
+
+/// Leaf block side, px.
+const LEAF: u32 = 8;
+const W: usize = LEAF as usize;
+const LEAF_SHIFT: u32 = 3;
+/// Rounding allowance of the block bounds, m (computed bounds are off by ~1e-14 m).
+const SLACK_M: f64 = 1e-9;
+/// Search stack capacity: 1 + 3 per level, 11 levels for 8192 px.
+const STACK: usize = 64;
+
+/// Why [`DepthSpace`] rejected its input.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum DepthSpaceError {
+    /// The size asked of [`DepthSpace::new`] is empty or above 8192 px on a side.
+    #[error("depth space size {width}x{height} must be 1..=8192 on each side")]
+    Size {
+        /// Width, px.
+        width: u32,
+        /// Height, px.
+        height: u32,
+    },
+    /// The image does not have the size the depth space was built for.
+    #[error("image is {width}x{height}, the depth space was built for {expected_width}x{expected_height}")]
+    ImageSize {
+        /// Built-for width, px.
+        expected_width: u32,
+        /// Built-for height, px.
+        expected_height: u32,
+        /// Image width, px.
+        width: u32,
+        /// Image height, px.
+        height: u32,
+    },
+    /// The camera's intrinsics describe another image size.
+    #[error(
+        "camera intrinsics are for {camera_width}x{camera_height}, the image is {width}x{height}"
+    )]
+    CameraSize {
+        /// Intrinsics width, px.
+        camera_width: u32,
+        /// Intrinsics height, px.
+        camera_height: u32,
+        /// Image width, px.
+        width: u32,
+        /// Image height, px.
+        height: u32,
+    },
+}
+
+/// Statistics of the non-empty pixels of one block.
+#[derive(Clone, Copy, Debug)]
+struct Node {
+    n: u32,
+    /// `u16::MAX` when empty.
+    min_raw: u16,
+    max_raw: u16,
+    s_raw: u64,
+    s_uraw: u64,
+    s_vraw: u64,
+    s_u: u64,
+    s_v: u64,
+}
+
+impl Node {
+    const EMPTY: Self = Self {
+        n: 0,
+        min_raw: u16::MAX,
+        max_raw: 0,
+        s_raw: 0,
+        s_uraw: 0,
+        s_vraw: 0,
+        s_u: 0,
+        s_v: 0,
+    };
+
+    fn merge(&mut self, o: &Self) {
+        self.n += o.n;
+        self.min_raw = self.min_raw.min(o.min_raw);
+        self.max_raw = self.max_raw.max(o.max_raw);
+        self.s_raw += o.s_raw;
+        self.s_uraw += o.s_uraw;
+        self.s_vraw += o.s_vraw;
+        self.s_u += o.s_u;
+        self.s_v += o.s_v;
+    }
+}
+
+/// One pyramid level: `w × h` blocks of `LEAF << level` px at `offset` in `nodes`.
+#[derive(Clone, Copy, Debug)]
+struct Level {
+    w: u32,
+    h: u32,
+    offset: usize,
+}
+
+/// A block on the search stack.
+#[derive(Clone, Copy, Debug)]
+struct Entry {
+    level: u32,
+    i: u32,
+    j: u32,
+    lb_sq: f64,
+    /// Entirely within ρ and the region of interest (as its parent was).
+    inside: bool,
+}
+
+const NO_ENTRY: Entry = Entry {
+    level: 0,
+    i: 0,
+    j: 0,
+    lb_sq: 0.0,
+    inside: false,
+};
+
+/// Flacco's depth space of one obstacle frame, preprocessed for fast exact queries.
+///
+/// Allocated once for an image size; [`update`](Self::update) once per frame (no
+/// allocation), then any number of [`query`](Self::query) calls (no allocation), each equal
+/// to [`reference_distance`](crate::reference_distance) on the same frame (see the module
+/// docs for the tolerances). Until the first successful update every query finds nothing.
+#[derive(Clone, Debug)]
+pub struct DepthSpace {
+    width: u32,
+    height: u32,
+    camera: Option<Camera>,
+    /// Tiles of `LEAF × LEAF` px, tile-row-major; pixels outside the image are 0.
+    tiles: Vec<u16>,
+    levels: Vec<Level>,
+    nodes: Vec<Node>,
+}
+
+impl DepthSpace {
+    /// Buffers for `width × height` frames.
+    pub fn new(width: u32, height: u32) -> Result<Self, DepthSpaceError> {
+        if width == 0 || height == 0 || width > 8192 || height > 8192 {
+            return Err(DepthSpaceError::Size { width, height });
+        }
+        let (mut w, mut h) = (width.div_ceil(LEAF), height.div_ceil(LEAF));
+        let tiles = vec![0; (w * h * LEAF * LEAF) as usize];
+        let mut levels = Vec::new();
+        let mut offset = 0;
+        loop {
+            levels.push(Level { w, h, offset });
+            offset += (w * h) as usize;
+            if w == 1 && h == 1 {
+                break;
+            }
+            (w, h) = (w.div_ceil(2), h.div_ceil(2));
+        }
+        Ok(Self {
+            width,
+            height,
+            camera: None,
+            tiles,
+            levels,
+            nodes: vec![Node::EMPTY; offset],
+        })
+    }
+
+    /// Width, px.
+    #[must_use]
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Height, px.
+    #[must_use]
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// The camera of the last successful [`update`](Self::update).
+    #[must_use]
+    pub fn camera(&self) -> Option<&Camera> {
+        self.camera.as_ref()
+    }
+
+    /// Preprocesses a new obstacle frame seen by `camera`. On error the previous frame is
+    /// kept.
+    pub fn update(&mut self, camera: &Camera, image: &DepthImage) -> Result<(), DepthSpaceError> {
+        let (width, height) = (image.width(), image.height());
+        if (width, height) != (self.width, self.height) {
+            return Err(DepthSpaceError::ImageSize {
+                expected_width: self.width,
+                expected_height: self.height,
+                width,
+                height,
+            });
+        }
+        let i = camera.intrinsics();
+        if (i.width, i.height) != (width, height) {
+            return Err(DepthSpaceError::CameraSize {
+                camera_width: i.width,
+                camera_height: i.height,
+                width,
+                height,
+            });
+        }
+        self.camera = Some(*camera);
+        let leaf = self.levels[0];
+        self.nodes[..leaf.w as usize * leaf.h as usize].fill(Node::EMPTY);
+        let data = image.data();
+        for v in 0..height {
+            let row = &data[(v * width) as usize..((v + 1) * width) as usize];
+            let (tj, dv) = (v >> LEAF_SHIFT, v & (LEAF - 1));
+            for (ti, seg) in row.chunks(LEAF as usize).enumerate() {
+                let ti = ti as u32;
+                let t = ((tj * leaf.w + ti) * LEAF * LEAF + dv * LEAF) as usize;
+                self.tiles[t..t + seg.len()].copy_from_slice(seg);
+                if seg.iter().all(|&r| r == 0) {
+                    continue;
+                }
+                // Per-segment sums fit in u32: 8 · 65535 · 7 < 2³².
+                let (mut n, mut mn, mut mx, mut sr, mut sur, mut su) =
+                    (0u32, u16::MAX, 0u16, 0u32, 0u32, 0u32);
+                for (du, &r) in seg.iter().enumerate() {
+                    let nz = u32::from(r != 0);
+                    n += nz;
+                    mn = mn.min(if r != 0 { r } else { u16::MAX });
+                    mx = mx.max(r);
+                    sr += u32::from(r);
+                    sur += du as u32 * u32::from(r);
+                    su += du as u32 * nz;
+                }
+                let u0 = u64::from(ti * LEAF);
+                let node = &mut self.nodes[(tj * leaf.w + ti) as usize];
+                node.n += n;
+                node.min_raw = node.min_raw.min(mn);
+                node.max_raw = node.max_raw.max(mx);
+                node.s_raw += u64::from(sr);
+                node.s_uraw += u0 * u64::from(sr) + u64::from(sur);
+                node.s_vraw += u64::from(v) * u64::from(sr);
+                node.s_u += u0 * u64::from(n) + u64::from(su);
+                node.s_v += u64::from(v) * u64::from(n);
+            }
+        }
+        for l in 1..self.levels.len() {
+            let (lo, hi) = (self.levels[l - 1], self.levels[l]);
+            for j in 0..hi.h {
+                for i in 0..hi.w {
+                    let mut acc = Node::EMPTY;
+                    for (ci, cj) in children(lo, i, j) {
+                        acc.merge(&self.nodes[lo.offset + (cj * lo.w + ci) as usize]);
+                    }
+                    self.nodes[hi.offset + (j * hi.w + i) as usize] = acc;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The distance of `query` to the last frame, exactly as
+    /// [`reference_distance`](crate::reference_distance) computes it: `d_min_m` and
+    /// `nearest` within 1e-9 m (`nearest` may name another pixel only when two tie within
+    /// that), `count` equal, `mean` within 1e-9 m. Does not allocate.
+    #[must_use]
+    pub fn query(&self, query: &DistanceQuery) -> PointDistance {
+        let Some(camera) = &self.camera else {
+            return PointDistance::none();
+        };
+        let Some(probe) = Probe::new(camera, self.width, self.height, query) else {
+            return PointDistance::none();
+        };
+        let (best_sq, best) = self.nearest(&probe);
+        let (count, sum) = if query.mean && best_sq.is_finite() {
+            self.sums(&probe)
+        } else {
+            (0, [0.0; 3])
+        };
+        probe.finish(best_sq, best, count, sum)
+    }
+
+    fn node(&self, level: u32, i: u32, j: u32) -> &Node {
+        let l = self.levels[level as usize];
+        &self.nodes[l.offset + (j * l.w + i) as usize]
+    }
+
+    /// The block's pixel rectangle, clipped to the image.
+    fn rect(&self, level: u32, i: u32, j: u32) -> Rect {
+        let s = LEAF << level;
+        Rect {
+            u0: i * s,
+            u1: ((i + 1) * s).min(self.width) - 1,
+            v0: j * s,
+            v1: ((j + 1) * s).min(self.height) - 1,
+        }
+    }
+
+    /// Best-first search for the nearest obstacle point: `(|d|², d)`, camera frame.
+    fn nearest(&self, p: &Probe) -> (f64, [f64; 3]) {
+        let mut best_sq = f64::INFINITY;
+        let mut best = [0.0; 3];
+        let mut limit_sq = sq(p.rho + SLACK_M);
+        let mut stack = [NO_ENTRY; STACK];
+        let top = self.levels.len() as u32 - 1;
+        let mut len = 0;
+        if let Some(e) = self.entry(p, top, 0, 0) {
+            stack[0] = e;
+            len = 1;
+        }
+        while len > 0 {
+            len -= 1;
+            let e = stack[len];
+            if e.lb_sq > limit_sq {
+                continue;
+            }
+            if e.level == 0 {
+                let r = clip(&self.rect(0, e.i, e.j), &p.roi);
+                self.leaf(p, e.i, e.j, &r, |valid, d| {
+                    let d_sq = norm_sq(&d);
+                    if valid && d_sq <= p.rho_sq && d_sq < best_sq {
+                        best_sq = d_sq;
+                        best = d;
+                        limit_sq = sq(d_sq.sqrt() + SLACK_M);
+                    }
+                });
+                continue;
+            }
+            let mut kids = [NO_ENTRY; 4];
+            let mut k = 0;
+            for (ci, cj) in children(self.levels[e.level as usize - 1], e.i, e.j) {
+                if let Some(c) = self.entry(p, e.level - 1, ci, cj) {
+                    if c.lb_sq <= limit_sq {
+                        kids[k] = c;
+                        k += 1;
+                    }
+                }
+            }
+            // Farthest first on the stack, so the nearest is searched first.
+            kids[..k].sort_unstable_by(|a, b| b.lb_sq.total_cmp(&a.lb_sq));
+            debug_assert!(len + k <= STACK);
+            stack[len..len + k].copy_from_slice(&kids[..k]);
+            len += k;
+        }
+        (best_sq, best)
+    }
+
+    /// Count and camera-frame sum of `d` over the obstacle pixels within ρ.
+    fn sums(&self, p: &Probe) -> (u32, [f64; 3]) {
+        let mut count = 0u32;
+        let mut sum = [0.0; 3];
+        let limit_sq = sq(p.rho + SLACK_M);
+        let inner_sq = sq((p.rho - SLACK_M).max(0.0));
+        let mut stack = [NO_ENTRY; STACK];
+        let top = self.levels.len() as u32 - 1;
+        let mut len = 0;
+        if let Some(e) = self.entry(p, top, 0, 0) {
+            stack[0] = e;
+            len = 1;
+        }
+        while len > 0 {
+            len -= 1;
+            let e = stack[len];
+            if e.lb_sq > limit_sq {
+                continue;
+            }
+            let rect = self.rect(e.level, e.i, e.j);
+            let node = self.node(e.level, e.i, e.j);
+            if e.inside || (contains(&p.roi, &rect) && self.upper_sq(p, &rect, node) < inner_sq) {
+                if self.add_block(p, &rect, node, &mut count, &mut sum) {
+                    continue;
+                }
+                if e.level == 0 {
+                    self.add_leaf(p, e.i, e.j, &rect, &mut count, &mut sum);
+                    continue;
+                }
+                // Mixed cases: the children are inside too and need no bounds.
+                let lo = self.levels[e.level as usize - 1];
+                for (ci, cj) in children(lo, e.i, e.j) {
+                    if self.node(e.level - 1, ci, cj).n > 0 {
+                        debug_assert!(len < STACK);
+                        stack[len] = Entry {
+                            level: e.level - 1,
+                            i: ci,
+                            j: cj,
+                            lb_sq: 0.0,
+                            inside: true,
+                        };
+                        len += 1;
+                    }
+                }
+                continue;
+            }
+            if e.level == 0 {
+                let r = clip(&rect, &p.roi);
+                self.leaf_batch(p, e.i, e.j, &r, |row| {
+                    row.add_to(Some(p.rho_sq), &mut count, &mut sum);
+                });
+                continue;
+            }
+            for (ci, cj) in children(self.levels[e.level as usize - 1], e.i, e.j) {
+                if let Some(c) = self.entry(p, e.level - 1, ci, cj) {
+                    if c.lb_sq <= limit_sq {
+                        debug_assert!(len < STACK);
+                        stack[len] = c;
+                        len += 1;
+                    }
+                }
+            }
+        }
+        (count, sum)
+    }
+
+    /// A search entry for a non-empty block meeting the region of interest.
+    fn entry(&self, p: &Probe, level: u32, i: u32, j: u32) -> Option<Entry> {
+        let node = self.node(level, i, j);
+        if node.n == 0 {
+            return None;
+        }
+        let r = self.rect(level, i, j);
+        if r.u1 < p.roi.u0 || r.u0 > p.roi.u1 || r.v1 < p.roi.v0 || r.v0 > p.roi.v1 {
+            return None;
+        }
+        let lb_sq = self.lower_sq(p, &clip(&r, &p.roi), node);
+        Some(Entry {
+            level,
+            i,
+            j,
+            lb_sq,
+            inside: false,
+        })
+    }
+
+    /// Calls `f(valid, d)` for every pixel of leaf `(i, j)` in the rows of `r`, with `d`
+    /// as the reference computes it (eq. 5.3, 5.4) and `valid` when the pixel is non-empty
+    /// and in `r`'s columns (`d` is meaningless otherwise).
+    #[inline(always)]
+    fn leaf(&self, p: &Probe, i: u32, j: u32, r: &Rect, mut f: impl FnMut(bool, [f64; 3])) {
+        self.leaf_rows(p, i, j, r, |a, b, cols, raw| {
+            for k in 0..W {
+                f(cols[k] & (raw[k] != 0), p.offset(a[k], b, raw[k]));
+            }
+        });
+    }
+
+    /// Calls `f(row)` for each row of leaf `(i, j)` in `r` with every pixel's `d` and
+    /// `|d|²` evaluated branch-free, as the reference computes them.
+    #[inline(always)]
+    fn leaf_batch(&self, p: &Probe, i: u32, j: u32, r: &Rect, mut f: impl FnMut(&Row)) {
+        let mut row = Row {
+            valid: [false; W],
+            d: [[0.0; W]; 3],
+            d_sq: [0.0; W],
+        };
+        self.leaf_rows(p, i, j, r, |a, b, cols, raw| {
+            for k in 0..W {
+                let d = p.offset(a[k], b, raw[k]);
+                row.valid[k] = cols[k] & (raw[k] != 0);
+                row.d[0][k] = d[0];
+                row.d[1][k] = d[1];
+                row.d[2][k] = d[2];
+                row.d_sq[k] = norm_sq(&d);
+            }
+            f(&row);
+        });
+    }
+
+    /// Calls `f(slopes_x, slope_y, in_columns, raw)` for each row of leaf `(i, j)` in `r`.
+    #[inline(always)]
+    fn leaf_rows(
+        &self,
+        p: &Probe,
+        i: u32,
+        j: u32,
+        r: &Rect,
+        mut f: impl FnMut(&[f64; W], f64, &[bool; W], &[u16; W]),
+    ) {
+        let base = ((j * self.levels[0].w + i) * LEAF * LEAF) as usize;
+        let (tu, tv) = (i * LEAF, j * LEAF);
+        let a: [f64; W] = std::array::from_fn(|k| p.slope_x(tu + k as u32));
+        let cols: [bool; W] = std::array::from_fn(|k| (r.u0..=r.u1).contains(&(tu + k as u32)));
+        for v in r.v0..=r.v1 {
+            let at = base + ((v - tv) * LEAF) as usize;
+            let raw: &[u16; W] = self.tiles[at..at + W].try_into().expect("tile row");
+            f(&a, p.slope_y(v), &cols, raw);
+        }
+    }
+
+    /// Lower bound of `|P − O|²` over the obstacle points of `node`'s pixels in `r`.
+    fn lower_sq(&self, p: &Probe, r: &Rect, node: &Node) -> f64 {
+        let c = Chunk::new(p, r, node);
+        let gap = |x: f64, lo: f64, hi: f64| {
+            if x < lo {
+                lo - x
+            } else if x > hi {
+                x - hi
+            } else {
+                0.0
+            }
+        };
+        let (x_lo, x_hi) = span(c.a0, c.a1, c.z0, c.z1);
+        let (y_lo, y_hi) = span(c.b0, c.b1, c.z0, c.z1);
+        sq(gap(p.p.x, x_lo, x_hi)) + sq(gap(p.p.y, y_lo, y_hi)) + sq(gap(p.p.z, c.z0, c.z1))
+    }
+
+    /// Upper bound of `|P − O|²`: the farthest vertex of the (convex) frustum chunk.
+    fn upper_sq(&self, p: &Probe, r: &Rect, node: &Node) -> f64 {
+        let c = Chunk::new(p, r, node);
+        let at = |z: f64| {
+            sq(p.p.x - c.a0 * z).max(sq(p.p.x - c.a1 * z))
+                + sq(p.p.y - c.b0 * z).max(sq(p.p.y - c.b1 * z))
+                + sq(p.p.z - z)
+        };
+        at(c.z0).max(at(c.z1))
+    }
+
+    /// Adds a leaf entirely within ρ and the region of interest pixel by pixel, without
+    /// the distance check, when its pixels mix clamp or occlusion cases.
+    fn add_leaf(&self, p: &Probe, i: u32, j: u32, r: &Rect, count: &mut u32, sum: &mut [f64; 3]) {
+        self.leaf_batch(p, i, j, r, |row| row.add_to(None, count, sum));
+    }
+
+    /// Adds a block entirely within ρ in O(1) when `P − O` is linear over its pixels;
+    /// `false` (nothing added) when it is not.
+    fn add_block(
+        &self,
+        p: &Probe,
+        r: &Rect,
+        node: &Node,
+        count: &mut u32,
+        sum: &mut [f64; 3],
+    ) -> bool {
+        let (Some(sx), Some(sy)) = (Clamp::of(p.px, r.u0, r.u1), Clamp::of(p.py, r.v0, r.v1))
+        else {
+            return false;
+        };
+        let occluded = if f64::from(node.max_raw) * p.scale < p.p.z {
+            true
+        } else if f64::from(node.min_raw) * p.scale >= p.p.z {
+            false
+        } else {
+            return false;
+        };
+        let i = p.camera.intrinsics();
+        let n = f64::from(node.n);
+        // Σ (ô − c)·ô_d over the block, per axis (eq. 5.3, 5.4).
+        let axis = |cl: Clamp, c: f64, pc: f64, s_w: u64, s_wraw: u64| -> f64 {
+            if occluded {
+                p.p.z
+                    * match cl {
+                        Clamp::Edge(e) => s_w as f64 + (e - c) * n,
+                        Clamp::Inside => (pc - c) * n,
+                    }
+            } else {
+                p.scale
+                    * match cl {
+                        Clamp::Edge(e) => s_wraw as f64 + (e - c) * node.s_raw as f64,
+                        Clamp::Inside => (pc - c) * node.s_raw as f64,
+                    }
+            }
+        };
+        let tx = axis(sx, i.cx, p.px, node.s_u, node.s_uraw);
+        let ty = axis(sy, i.cy, p.py, node.s_v, node.s_vraw);
+        let tz = if occluded {
+            p.p.z * n
+        } else {
+            p.scale * node.s_raw as f64
+        };
+        *count += node.n;
+        sum[0] += n * p.p.x - tx / i.fx;
+        sum[1] += n * p.p.y - ty / i.fy;
+        sum[2] += n * p.p.z - tz;
+        true
+    }
+}
+
+/// One leaf row as [`DepthSpace::leaf_batch`] evaluates it.
+struct Row {
+    valid: [bool; W],
+    /// `d` per axis, camera frame.
+    d: [[f64; W]; 3],
+    d_sq: [f64; W],
+}
+
+impl Row {
+    /// Adds the valid pixels with `|d|² ≤ limit_sq` (all valid ones when `None`).
+    #[inline(always)]
+    fn add_to(&self, limit_sq: Option<f64>, count: &mut u32, sum: &mut [f64; 3]) {
+        let mut n = 0;
+        let mut s = [0.0; 3];
+        for k in 0..W {
+            let hit = self.valid[k] & limit_sq.is_none_or(|l| self.d_sq[k] <= l);
+            n += u32::from(hit);
+            for (s, d) in s.iter_mut().zip(&self.d) {
+                *s += if hit { d[k] } else { 0.0 };
+            }
+        }
+        *count += n;
+        for (a, b) in sum.iter_mut().zip(s) {
+            *a += b;
+        }
+    }
+}
+
+/// The frustum chunk a block's obstacle points lie in, as `O = (a·z, b·z, z)` with
+/// `a ∈ [a0, a1]`, `b ∈ [b0, b1]`, `z ∈ [z0, z1]` (camera frame).
+struct Chunk {
+    a0: f64,
+    a1: f64,
+    b0: f64,
+    b1: f64,
+    z0: f64,
+    z1: f64,
+}
+
+impl Chunk {
+    fn new(p: &Probe, r: &Rect, node: &Node) -> Self {
+        let (z0, z1) = (
+            (f64::from(node.min_raw) * p.scale).max(p.p.z),
+            (f64::from(node.max_raw) * p.scale).max(p.p.z),
+        );
+        // The clamped subpixel is monotone in u and v (eq. 5.4a–b).
+        Self {
+            a0: p.slope_x(r.u0),
+            a1: p.slope_x(r.u1),
+            b0: p.slope_y(r.v0),
+            b1: p.slope_y(r.v1),
+            z0,
+            z1,
+        }
+    }
+}
+
+/// How eq. 5.4a (or b) clamps P's coordinate for every pixel of a block.
+#[derive(Clone, Copy)]
+enum Clamp {
+    /// `ô = w + e`: the block lies entirely on one side of P.
+    Edge(f64),
+    /// `ô = p`: the block is one column (row) containing P.
+    Inside,
+}
+
+impl Clamp {
+    fn of(pc: f64, w0: u32, w1: u32) -> Option<Self> {
+        if pc >= f64::from(w1) + 0.5 {
+            Some(Self::Edge(0.5))
+        } else if pc <= f64::from(w0) - 0.5 {
+            Some(Self::Edge(-0.5))
+        } else if w0 == w1 {
+            Some(Self::Inside)
+        } else {
+            None
+        }
+    }
+}
+
+/// Range of `a·z` over `a ∈ [a0, a1]`, `z ∈ [z0, z1]`, `0 < z0 ≤ z1`.
+fn span(a0: f64, a1: f64, z0: f64, z1: f64) -> (f64, f64) {
+    ((a0 * z0).min(a0 * z1), (a1 * z0).max(a1 * z1))
+}
+
+fn sq(x: f64) -> f64 {
+    x * x
+}
+
+fn clip(r: &Rect, roi: &Rect) -> Rect {
+    Rect {
+        u0: r.u0.max(roi.u0),
+        u1: r.u1.min(roi.u1),
+        v0: r.v0.max(roi.v0),
+        v1: r.v1.min(roi.v1),
+    }
+}
+
+fn contains(outer: &Rect, r: &Rect) -> bool {
+    outer.u0 <= r.u0 && r.u1 <= outer.u1 && outer.v0 <= r.v0 && r.v1 <= outer.v1
+}
+
+/// The existing children of block `(i, j)` in the level below, `lo`.
+fn children(lo: Level, i: u32, j: u32) -> impl Iterator<Item = (u32, u32)> {
+    (0..4)
+        .map(move |k| (2 * i + (k & 1), 2 * j + (k >> 1)))
+        .filter(move |&(ci, cj)| ci < lo.w && cj < lo.h)
+}

@@ -1,0 +1,164 @@
+//! `dapf apf eval` on the shipped example scenes, as a user runs it.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+use serde_json::Value;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn eval(args: &[&str], stdin: &str) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dapf"))
+        .args(["apf", "eval"])
+        .args(args)
+        .current_dir(root())
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.as_bytes())
+        .unwrap();
+    child.wait_with_output().unwrap()
+}
+
+fn scene(name: &str) -> String {
+    std::fs::read_to_string(root().join("examples/scenes").join(name)).unwrap()
+}
+
+fn lines(out: &Output) -> Vec<Value> {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn nums(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+#[test]
+fn every_example_scene_gives_the_documented_shape() {
+    let dir = root().join("examples/scenes");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        for o in lines(&eval(&["--json"], &text)) {
+            for k in ["q_dot_rep", "q_dot_min", "q_dot_max", "d_sing", "f_sing"] {
+                assert_eq!(nums(&o[k]).len(), 6, "{} {k}", path.display());
+            }
+            assert_eq!(nums(&o["tcp_repulsion"]).len(), 3);
+            assert!(o["f_act"].as_f64().is_some());
+            let cps = o["control_points"].as_array().unwrap();
+            assert_eq!(cps.len(), 12);
+            assert_eq!(cps.last().unwrap()["link"], "tcp");
+            for cp in cps {
+                assert_eq!(nums(&cp["position"]).len(), 3);
+                assert!(cp["d_min"].is_null() || cp["d_min"].as_f64().is_some());
+            }
+            n += 1;
+        }
+    }
+    assert!(n >= 6, "{n} example lines");
+}
+
+#[test]
+fn green_sphere_is_repelled_by_both_controllers() {
+    let out = lines(&eval(&["--json"], &scene("green_sphere_near_tcp.jsonl")));
+    assert_eq!(out.len(), 2);
+    assert_eq!(out[0]["controller"], "dapf");
+    assert_eq!(out[1]["controller"], "dls");
+    for o in &out {
+        let v = nums(&o["tcp_repulsion"]);
+        // The sphere sits 0.3 m on −x of the TCP: the repulsion points along +x.
+        assert!(v[0] > 0.05, "{v:?}");
+        assert!(
+            v[1].abs() < 0.05 * v[0] && v[2].abs() < 0.05 * v[0],
+            "{v:?}"
+        );
+        assert!(nums(&o["q_dot_rep"]).iter().any(|x| x.abs() > 1e-3));
+    }
+    assert_eq!(out[0]["f_act"].as_f64(), Some(1.0));
+    // The fast depth space and the plain scan agree.
+    let reference = lines(&eval(
+        &["--json", "--reference"],
+        &scene("green_sphere_near_tcp.jsonl"),
+    ));
+    for (a, b) in out.iter().zip(&reference) {
+        for k in ["q_dot_rep", "q_dot_min", "q_dot_max", "tcp_repulsion"] {
+            for (x, y) in nums(&a[k]).iter().zip(nums(&b[k])) {
+                assert!((x - y).abs() < 1e-9, "{k}: {x} vs {y}");
+            }
+        }
+    }
+}
+
+#[test]
+fn no_obstacle_keeps_the_robots_limits() {
+    let out = lines(&eval(&["--json"], &scene("no_obstacle.jsonl")));
+    let o = &out[0];
+    assert!(nums(&o["q_dot_rep"]).iter().all(|x| *x == 0.0));
+    let speeds = [2.0944, 2.0944, 3.1416, 3.1416, 3.1416, 3.1416];
+    for (m, s) in nums(&o["q_dot_max"]).iter().zip(speeds) {
+        assert!((m - s).abs() < 1e-3);
+    }
+    assert!(o["control_points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|c| c["d_min"].is_null()));
+}
+
+#[test]
+fn elbow_singularity_is_limited_by_dapf_only() {
+    let out = lines(&eval(&["--json"], &scene("elbow_near_singular.jsonl")));
+    let (dapf, dls) = (&out[0], &out[1]);
+    // q3 = 0.12 rad: moving q3 down goes towards f(q3) = 0. The d-APF nearly blocks that
+    // direction (f_sing ≈ 1); the DLS-APF leaves it at full speed.
+    assert!(nums(&dapf["f_sing"])[2] > 0.9);
+    assert!(-nums(&dapf["q_dot_min"])[2] < 0.1);
+    assert!(-nums(&dls["q_dot_min"])[2] > 3.0);
+    // Its singularity repulsion pushes q3 up, away from the singular set.
+    assert!(nums(&dapf["q_dot_rep"])[2] > nums(&dls["q_dot_rep"])[2]);
+}
+
+#[test]
+fn bad_scenes_name_their_line_and_field() {
+    let bad = eval(&[], "{\"q\":[0,0,0,0,0,0]}\n");
+    assert_eq!(bad.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("stdin line 1") && err.contains("camera"),
+        "{err}"
+    );
+    let mut line: Value =
+        serde_json::from_str(scene("no_obstacle.jsonl").lines().next().unwrap()).unwrap();
+    line["params"] = serde_json::json!({"rho_m": -0.5});
+    let bad = eval(&[], &format!("{line}\n"));
+    assert_eq!(bad.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("apf.rho_m = -0.5"), "{err}");
+    line["params"] = serde_json::json!({"rho": 0.5});
+    let err = String::from_utf8_lossy(&eval(&[], &format!("{line}\n")).stderr).to_string();
+    assert!(err.contains("unknown field `rho`"), "{err}");
+    line["params"] = serde_json::json!({});
+    line["q"] = serde_json::json!([0, 0, 0, 0, 0]);
+    assert_eq!(eval(&[], &format!("{line}\n")).status.code(), Some(2));
+}

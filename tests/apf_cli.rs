@@ -115,7 +115,8 @@ fn no_obstacle_keeps_the_robots_limits() {
     let out = lines(&eval(&["--json"], &scene("no_obstacle.jsonl")));
     let o = &out[0];
     assert!(nums(&o["q_dot_rep"]).iter().all(|x| *x == 0.0));
-    let speeds = [2.0944, 2.0944, 3.1416, 3.1416, 3.1416, 3.1416];
+    use std::f64::consts::PI;
+    let speeds = [2.0 * PI / 3.0, 2.0 * PI / 3.0, PI, PI, PI, PI];
     for (m, s) in nums(&o["q_dot_max"]).iter().zip(speeds) {
         assert!((m - s).abs() < 1e-3);
     }

@@ -175,7 +175,7 @@ pub fn run(args: ApfArgs) -> Result<ExitCode> {
             .validate(6)
             .with_context(|| format!("{source}: params"))?;
         let camera = camera(&scene.camera).with_context(|| format!("{source}: camera"))?;
-        let depth = depth_image(&scene, &camera).with_context(|| format!("{source}"))?;
+        let depth = depth_image(&scene, &camera).with_context(|| source.clone())?;
         let image = DepthImage::new(
             camera.intrinsics().width,
             camera.intrinsics().height,
@@ -209,7 +209,7 @@ pub fn run(args: ApfArgs) -> Result<ExitCode> {
         };
         controller
             .step(&params, &input, &mut result)
-            .with_context(|| format!("{source}"))?;
+            .with_context(|| source.clone())?;
         if eval.json {
             writeln!(
                 out,

@@ -163,3 +163,67 @@ fn bad_scenes_name_their_line_and_field() {
     line["q"] = serde_json::json!([0, 0, 0, 0, 0]);
     assert_eq!(eval(&[], &format!("{line}\n")).status.code(), Some(2));
 }
+
+#[test]
+fn a_16_bit_png_gives_the_same_step_as_the_rendered_shapes() {
+    use dapf_depth_space::{Camera, Intrinsics};
+    use dapf_scene::{RenderTarget, Renderer, SceneObject, Shape};
+    use nalgebra::{Matrix3, Rotation3, Translation3, Vector3};
+
+    let text = scene("green_sphere_near_tcp.jsonl");
+    let first: Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    let c = &first["camera"];
+    let r = Matrix3::from_fn(|i, j| c["pose"]["rotation"][i][j].as_f64().unwrap());
+    let camera = Camera::new(
+        Intrinsics {
+            fx: c["fx"].as_f64().unwrap(),
+            fy: c["fy"].as_f64().unwrap(),
+            cx: c["cx"].as_f64().unwrap(),
+            cy: c["cy"].as_f64().unwrap(),
+            width: 640,
+            height: 480,
+        },
+        dapf_kinematics::Frame::from_parts(
+            Translation3::from(Vector3::from_iterator(nums(&c["pose"]["position"]))),
+            Rotation3::from_matrix_unchecked(r),
+        ),
+        0.001,
+    )
+    .unwrap();
+    let shapes: Vec<Shape> = serde_json::from_value(first["obstacles"].clone()).unwrap();
+    let objects: Vec<SceneObject> = shapes
+        .into_iter()
+        .map(|s| SceneObject::new(s, [0, 255, 0], 1))
+        .collect();
+    let mut depth = vec![0u16; 640 * 480];
+    Renderer::new(&camera)
+        .render(&objects, RenderTarget::depth(&mut depth))
+        .unwrap();
+    let dir = std::env::temp_dir().join(format!("dapf-apf-png-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("depth.png");
+    {
+        let file = std::fs::File::create(&path).unwrap();
+        let mut enc = png::Encoder::new(std::io::BufWriter::new(file), 640, 480);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Sixteen);
+        let bytes: Vec<u8> = depth.iter().flat_map(|d| d.to_be_bytes()).collect();
+        enc.write_header()
+            .unwrap()
+            .write_image_data(&bytes)
+            .unwrap();
+    }
+    let mut from_png = first.clone();
+    from_png["obstacles"] = Value::Array(vec![]);
+    from_png["depth_png"] = Value::from(path.display().to_string());
+    let a = lines(&eval(&["--json"], &format!("{first}\n")));
+    let b = lines(&eval(&["--json"], &format!("{from_png}\n")));
+    assert_eq!(a, b);
+    // Both at once is ambiguous: rejected.
+    let mut both = first.clone();
+    both["depth_png"] = Value::from(path.display().to_string());
+    let out = eval(&[], &format!("{both}\n"));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not both"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -122,6 +122,11 @@ pub struct Health {
     pub deadline_misses: u64,
     /// Input samples rejected by validation.
     pub rejected_samples: u64,
+    /// `LiveConfig::generation` the process runs with; 0 before the first one.
+    pub config_generation: u64,
+    /// One stage-defined figure for monitoring (the test stage reports the live gain it
+    /// applies); 0 when unused. Must be finite.
+    pub probe: f64,
     /// Bits of the [`warnings`] module.
     pub warnings: u32,
     /// Reserved, must be 0.
@@ -192,7 +197,7 @@ impl Health {
     }
 
     /// Rejects a pid outside `[1, MAX_PID]`, an unknown state, non-finite or negative rate
-    /// and cycle times, unknown warning bits, a non-zero reserved field, and a name or last
+    /// and cycle times, a non-finite probe, unknown warning bits, a non-zero reserved field, and a name or last
     /// error that is not NUL-padded UTF-8 (or an empty name).
     pub fn validate(&self) -> Result<(), ValidationError> {
         self.header.validate()?;
@@ -206,6 +211,11 @@ impl Health {
         ] {
             check_range(Field::new(path), value, Range::AtLeast(0.0))?;
         }
+        check_range(
+            Field::new("Health.probe"),
+            self.probe,
+            Range::AtLeast(f64::MIN),
+        )?;
         let unknown = self.warnings & !warnings::ALL;
         if unknown != 0 {
             return Err(ValidationError::UnknownFlags {
@@ -240,6 +250,8 @@ impl Default for Health {
             cycle_max_us: 0.0,
             deadline_misses: 0,
             rejected_samples: 0,
+            config_generation: 0,
+            probe: 0.0,
             warnings: 0,
             reserved: 0,
             name: [0; HEALTH_NAME_LEN],
@@ -262,6 +274,8 @@ impl fmt::Debug for Health {
             .field("cycle_max_us", &self.cycle_max_us)
             .field("deadline_misses", &self.deadline_misses)
             .field("rejected_samples", &self.rejected_samples)
+            .field("config_generation", &self.config_generation)
+            .field("probe", &self.probe)
             .field("warnings", &format_args!("{:#x}", self.warnings))
             .field("reserved", &self.reserved)
             .field("name", &self.name())

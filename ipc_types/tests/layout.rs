@@ -86,7 +86,7 @@ fn apf_command_layout() {
 
 #[test]
 fn health_layout() {
-    assert_eq!(size_of::<Health>(), 264);
+    assert_eq!(size_of::<Health>(), 280);
     assert_eq!(align_of::<Health>(), 8);
     assert_eq!(offset_of!(Health, header), 0);
     assert_eq!(offset_of!(Health, pid), 32);
@@ -98,10 +98,12 @@ fn health_layout() {
     assert_eq!(offset_of!(Health, cycle_max_us), 72);
     assert_eq!(offset_of!(Health, deadline_misses), 80);
     assert_eq!(offset_of!(Health, rejected_samples), 88);
-    assert_eq!(offset_of!(Health, warnings), 96);
-    assert_eq!(offset_of!(Health, reserved), 100);
-    assert_eq!(offset_of!(Health, name), 104);
-    assert_eq!(offset_of!(Health, last_error), 136);
+    assert_eq!(offset_of!(Health, config_generation), 96);
+    assert_eq!(offset_of!(Health, probe), 104);
+    assert_eq!(offset_of!(Health, warnings), 112);
+    assert_eq!(offset_of!(Health, reserved), 116);
+    assert_eq!(offset_of!(Health, name), 120);
+    assert_eq!(offset_of!(Health, last_error), 152);
 }
 
 #[test]

@@ -5,6 +5,7 @@
 
 mod apf_eval;
 mod kin;
+mod supervise;
 
 use std::process::ExitCode;
 
@@ -22,6 +23,21 @@ struct Cli {
 enum Command {
     /// Kinematics tools: fk, ik, jacobian, singularity, singularity-study.
     Kin(kin::KinArgs),
+    /// Starts the supervisor and every process of the configuration.
+    Start(supervise::cli::StartArgs),
+    /// Stops every process (driver first) and the supervisor.
+    Stop(supervise::cli::StopArgs),
+    /// One row per supervised process, from its heartbeat.
+    Status(supervise::cli::StatusArgs),
+    /// Validates and applies the supervisor's configuration file.
+    Reload(supervise::cli::ReloadArgs),
+    /// Prints (or follows) a process's log.
+    Logs(supervise::cli::LogsArgs),
+    /// Configuration tools: check.
+    Config(supervise::cli::ConfigArgs),
+    /// Runs the supervisor daemon (used by `dapf start`).
+    #[command(hide = true)]
+    Supervise(supervise::cli::SuperviseArgs),
     /// APF controller tools: eval (one step per JSON scene).
     Apf(apf_eval::ApfArgs),
 }
@@ -30,6 +46,13 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Kin(args) => kin::run(args),
+        Command::Start(args) => supervise::cli::finish(supervise::cli::start(args)),
+        Command::Stop(args) => supervise::cli::finish(supervise::cli::stop(args)),
+        Command::Status(args) => supervise::cli::finish(supervise::cli::status(args)),
+        Command::Reload(args) => supervise::cli::finish(supervise::cli::reload(args)),
+        Command::Logs(args) => supervise::cli::finish(supervise::cli::logs(args)),
+        Command::Config(args) => supervise::cli::finish(supervise::cli::config(args)),
+        Command::Supervise(args) => supervise::cli::finish(supervise::cli::supervise(args)),
         Command::Apf(args) => apf_eval::run(args),
     };
     match result {

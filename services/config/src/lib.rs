@@ -1,3 +1,727 @@
-//! The typed schema of dapf's TOML configuration.
+//! The typed schema of dapf's TOML configuration, with validation and reload planning.
+//!
+//! A configuration file has three kinds of top-level tables:
+//!
+//! - `[supervisor]` ([`SupervisorSection`]): where the supervisor keeps its state and
+//!   logs, heartbeat timeout, start and stop timeouts, the iceoryx2 prefix.
+//! - `[processes.<name>]` ([`ProcessSpec`]): the stage processes: binary, arguments,
+//!   dependencies, restart policy, real-time set-up, and which stage sections the process
+//!   reads and which of their keys are *live* (applied without a restart).
+//! - Any other table is a *stage section* that stages parse themselves (for example
+//!   `[apf]`, see [`apf`], or a test stage's `[teststage]`).
+//!
+//! Unknown keys in `[supervisor]` and `[processes.*]` are rejected; every error names the
+//! file, the line and the key:
+//!
+//! ```
+//! let text = "[processes.camera]\nbinary = \"dapf-camera\"\nrestart = \"sometimes\"\n";
+//! let err = dapf_config::Config::parse(text, "config/default.toml").unwrap_err();
+//! assert_eq!(
+//!     err.to_string(),
+//!     "config/default.toml:3: processes.camera.restart: unknown variant \"sometimes\", \
+//!      expected one of never, on-failure, always"
+//! );
+//! ```
+//!
+//! [`Config::plan_reload`] compares two configurations: changed live keys go out on
+//! `config/live` ([`Config::live_toml`]); any other change restarts only the processes
+//! that use the changed key.
+
+#![warn(missing_docs)]
 
 pub mod apf;
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use toml::de::{DeTable, DeValue};
+use toml::{Spanned, Table, Value};
+
+/// Longest process name: the capacity of `Health::name`.
+pub const MAX_PROCESS_NAME_LEN: usize = 32;
+
+/// Longest live TOML text: the capacity of `LiveConfig::toml`.
+pub const MAX_LIVE_TOML_LEN: usize = 4096;
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+pub struct Config {
+    /// `[supervisor]`.
+    #[serde(default)]
+    pub supervisor: SupervisorSection,
+    /// `[processes.<name>]`, by name.
+    #[serde(default)]
+    pub processes: BTreeMap<String, ProcessSpec>,
+    // The place for typed stage sections: once `apf::ApfSection` is final, add
+    // `pub apf: Option<apf::ApfSection>` here (and drop "apf" from `sections`).
+    /// Every other top-level table: stage sections, parsed by the stages themselves.
+    #[serde(flatten)]
+    pub sections: BTreeMap<String, Table>,
+}
+
+/// `[supervisor]`.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupervisorSection {
+    /// Directory of the pid file, lock, status file and running configuration. Relative
+    /// paths are relative to the configuration file's directory.
+    pub state_dir: PathBuf,
+    /// Directory of the log files; empty = `<state_dir>/log`.
+    pub log_dir: PathBuf,
+    /// Prefix of every iceoryx2 resource of this instance, so two instances (or tests)
+    /// never share services.
+    pub iceoryx2_prefix: String,
+    /// Missed heartbeat periods (100 ms each) after which a process is unhealthy.
+    pub heartbeat_timeout_periods: u32,
+    /// Longest wait for a process to report healthy after it was spawned, ms.
+    pub start_timeout_ms: u64,
+    /// Longest wait for a process to exit after SIGTERM before SIGKILL, ms.
+    pub stop_timeout_ms: u64,
+    /// Processes stopped first, in this order, before the rest (the driver brings the
+    /// robot to a controlled stop while its inputs still run).
+    pub stop_first: Vec<String>,
+    /// Reload automatically when the configuration file changes.
+    pub watch: bool,
+    /// Rotated log files kept per process.
+    pub log_max_files: usize,
+}
+
+impl Default for SupervisorSection {
+    fn default() -> Self {
+        Self {
+            state_dir: PathBuf::from("/tmp/dapf"),
+            log_dir: PathBuf::new(),
+            iceoryx2_prefix: "dapf_".into(),
+            heartbeat_timeout_periods: 3,
+            start_timeout_ms: 10_000,
+            stop_timeout_ms: 3_000,
+            stop_first: vec!["driver".into()],
+            watch: true,
+            log_max_files: 5,
+        }
+    }
+}
+
+/// When a process that exited is started again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// Never; the process stays failed.
+    Never,
+    /// When it exited with an error, was killed by a signal or stopped heartbeating.
+    #[default]
+    OnFailure,
+    /// Whenever it exited, even cleanly.
+    Always,
+}
+
+/// Real-time set-up of a process. Where the system refuses it, the process warns in its
+/// health and log and runs without it.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize, Serialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct RtSpec {
+    /// SCHED_FIFO priority in `[1, 99]`; 0 = normal scheduling.
+    pub priority: u8,
+    /// CPU cores to pin the process to; empty = any.
+    pub cpus: Vec<usize>,
+    /// Lock all current and future memory (`mlockall`).
+    pub mlock: bool,
+}
+
+/// `[processes.<name>]`.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessSpec {
+    /// The executable: a bare name is looked up next to the `dapf` binary, then on
+    /// `PATH`; a path is relative to the configuration file's directory.
+    pub binary: String,
+    /// Arguments.
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// Processes that must be healthy before this one starts.
+    #[serde(default)]
+    pub depends_on: Vec<String>,
+    /// Restart policy.
+    #[serde(default)]
+    pub restart: RestartPolicy,
+    /// Restarts allowed within `restart_window_s`; one more and the process is failed.
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    /// The window of `max_restarts`, s.
+    #[serde(default = "default_restart_window_s")]
+    pub restart_window_s: u64,
+    /// First restart delay, ms; doubled on each further restart within the window.
+    #[serde(default = "default_backoff_initial_ms")]
+    pub backoff_initial_ms: u64,
+    /// Longest restart delay, ms.
+    #[serde(default = "default_backoff_max_ms")]
+    pub backoff_max_ms: u64,
+    /// Real-time set-up.
+    #[serde(default)]
+    pub rt: RtSpec,
+    /// Stage sections this process reads; a structural change in one restarts it.
+    #[serde(default)]
+    pub sections: Vec<String>,
+    /// Dotted keys (`section.key`) of those sections that apply live, without a restart.
+    #[serde(default)]
+    pub live: Vec<String>,
+}
+
+fn default_max_restarts() -> u32 {
+    5
+}
+fn default_restart_window_s() -> u64 {
+    60
+}
+fn default_backoff_initial_ms() -> u64 {
+    100
+}
+fn default_backoff_max_ms() -> u64 {
+    5_000
+}
+
+impl ProcessSpec {
+    /// The delay before restart number `attempt` (1-based) within the window:
+    /// `backoff_initial_ms · 2^(attempt−1)`, at most `backoff_max_ms`.
+    #[must_use]
+    pub fn backoff_ms(&self, attempt: u32) -> u64 {
+        let shift = attempt.saturating_sub(1).min(32);
+        self.backoff_initial_ms
+            .saturating_mul(1_u64 << shift)
+            .min(self.backoff_max_ms)
+    }
+}
+
+/// A configuration error: file, line (when known), dotted key and reason.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub struct ConfigError {
+    /// The file, as given.
+    pub file: String,
+    /// 1-based line of the offending key or value, when known.
+    pub line: Option<usize>,
+    /// Dotted key (`processes.camera.restart`); empty for syntax errors outside a key.
+    pub key: String,
+    /// What is wrong.
+    pub reason: String,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file)?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
+        }
+        if !self.key.is_empty() {
+            write!(f, ": {}", self.key)?;
+        }
+        write!(f, ": {}", self.reason)
+    }
+}
+
+/// What applying a new configuration takes, from [`Config::plan_reload`].
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+#[must_use]
+pub struct ReloadPlan {
+    /// Some live key changed: publish the new [`Config::live_toml`].
+    pub live_changed: bool,
+    /// Running processes whose structural keys changed: restart them.
+    pub restart: Vec<String>,
+    /// Processes that are new: start them.
+    pub start: Vec<String>,
+    /// Processes that are gone: stop them.
+    pub stop: Vec<String>,
+    /// `[supervisor]` changed; it applies only from the next `dapf start`.
+    pub supervisor_changed: bool,
+}
+
+impl Config {
+    /// Reads and validates the file at `path`.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: path.display().to_string(),
+            line: None,
+            key: String::new(),
+            reason: format!("cannot read: {e}"),
+        })?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    /// Parses and validates `text`; `file` names it in errors.
+    pub fn parse(text: &str, file: &str) -> Result<Self, ConfigError> {
+        let spanned = DeTable::parse(text).map_err(|e| syntax_error(text, file, &e))?;
+        let config: Config = toml::from_str(text).map_err(|e| {
+            let mut err = syntax_error(text, file, &e);
+            if let Some(span) = e.span() {
+                let mut path = Vec::new();
+                key_at(spanned.get_ref(), span.start, &mut path);
+                err.key = path.join(".");
+            }
+            err
+        })?;
+        config.validate().map_err(|(key, reason)| ConfigError {
+            file: file.to_owned(),
+            line: line_of_key(text, spanned.get_ref(), &key),
+            key,
+            reason,
+        })?;
+        Ok(config)
+    }
+
+    /// Checks what serde cannot: names, references, dependency cycles, live keys, sizes.
+    /// On error, returns the dotted key and the reason.
+    fn validate(&self) -> Result<(), (String, String)> {
+        let s = &self.supervisor;
+        if s.heartbeat_timeout_periods == 0 {
+            return Err((
+                "supervisor.heartbeat_timeout_periods".into(),
+                "must be at least 1".into(),
+            ));
+        }
+        if s.iceoryx2_prefix.is_empty()
+            || s.iceoryx2_prefix.len() > 64
+            || !s.iceoryx2_prefix.bytes().all(name_byte)
+        {
+            return Err((
+                "supervisor.iceoryx2_prefix".into(),
+                format!(
+                    "\"{}\" must be 1 to 64 characters of a-z, 0-9, '_' and '-'",
+                    s.iceoryx2_prefix
+                ),
+            ));
+        }
+        for name in &s.stop_first {
+            if !self.processes.contains_key(name) && name != "driver" {
+                return Err((
+                    "supervisor.stop_first".into(),
+                    format!("\"{name}\" is not a process"),
+                ));
+            }
+        }
+        for (name, p) in &self.processes {
+            let key = |k: &str| format!("processes.{name}.{k}");
+            if name.is_empty() || name.len() > MAX_PROCESS_NAME_LEN || !name.bytes().all(name_byte)
+            {
+                return Err((
+                    format!("processes.{name}"),
+                    format!("process names are 1 to {MAX_PROCESS_NAME_LEN} characters of a-z, 0-9, '_' and '-'"),
+                ));
+            }
+            if p.binary.is_empty() {
+                return Err((key("binary"), "must not be empty".into()));
+            }
+            for dep in &p.depends_on {
+                if !self.processes.contains_key(dep) {
+                    return Err((key("depends_on"), format!("\"{dep}\" is not a process")));
+                }
+            }
+            if p.rt.priority > 99 {
+                return Err((
+                    key("rt.priority"),
+                    format!("{} is outside [0, 99]", p.rt.priority),
+                ));
+            }
+            if p.backoff_initial_ms == 0 || p.backoff_max_ms < p.backoff_initial_ms {
+                return Err((
+                    key("backoff_max_ms"),
+                    "backoff_initial_ms must be > 0 and backoff_max_ms >= backoff_initial_ms"
+                        .into(),
+                ));
+            }
+            for section in &p.sections {
+                if !self.sections.contains_key(section) {
+                    return Err((key("sections"), format!("no [{section}] section")));
+                }
+            }
+            for live in &p.live {
+                let section = live.split('.').next().unwrap_or_default();
+                if !p.sections.iter().any(|s| s == section) || !live.contains('.') {
+                    return Err((
+                        key("live"),
+                        format!("\"{live}\" is not a key of one of this process's sections"),
+                    ));
+                }
+            }
+        }
+        self.start_order()
+            .map_err(|cycle| ("processes".to_string(), cycle))?;
+        let live = self.live_toml();
+        if live.len() > MAX_LIVE_TOML_LEN {
+            return Err((
+                "processes".into(),
+                format!(
+                    "the live keys take {} bytes of TOML, at most {MAX_LIVE_TOML_LEN} fit",
+                    live.len()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Process names in dependency order (each after everything it depends on); on a
+    /// cycle, the reason.
+    pub fn start_order(&self) -> Result<Vec<String>, String> {
+        let mut order = Vec::new();
+        let mut done = BTreeSet::new();
+        while order.len() < self.processes.len() {
+            let ready: Vec<&String> = self
+                .processes
+                .iter()
+                .filter(|(name, p)| {
+                    !done.contains(*name) && p.depends_on.iter().all(|d| done.contains(d))
+                })
+                .map(|(name, _)| name)
+                .collect();
+            if ready.is_empty() {
+                let rest: Vec<&str> = self
+                    .processes
+                    .keys()
+                    .filter(|n| !done.contains(*n))
+                    .map(String::as_str)
+                    .collect();
+                return Err(format!("dependency cycle among {}", rest.join(", ")));
+            }
+            for name in ready {
+                done.insert(name.clone());
+                order.push(name.clone());
+            }
+        }
+        Ok(order)
+    }
+
+    /// Process names in stop order: `supervisor.stop_first` first, then the reverse of
+    /// [`Config::start_order`].
+    #[must_use]
+    pub fn stop_order(&self) -> Vec<String> {
+        let mut order: Vec<String> = self
+            .supervisor
+            .stop_first
+            .iter()
+            .filter(|n| self.processes.contains_key(*n))
+            .cloned()
+            .collect();
+        let mut rest = self.start_order().unwrap_or_default();
+        rest.reverse();
+        for name in rest {
+            if !order.contains(&name) {
+                order.push(name);
+            }
+        }
+        order
+    }
+
+    /// The live keys of every process with their values, as a TOML document of stage
+    /// sections (`[teststage]\ngain = 2.0\n`): what the supervisor publishes on
+    /// `config/live`.
+    #[must_use]
+    pub fn live_toml(&self) -> String {
+        let mut doc = Table::new();
+        for p in self.processes.values() {
+            for key in &p.live {
+                if let Some(value) = self.lookup(key) {
+                    insert_path(&mut doc, key, value.clone());
+                }
+            }
+        }
+        toml::to_string(&doc).unwrap_or_default()
+    }
+
+    /// The value at a dotted key of the stage sections (`teststage.gain`).
+    #[must_use]
+    pub fn lookup(&self, dotted: &str) -> Option<&Value> {
+        let mut parts = dotted.split('.');
+        let table = self.sections.get(parts.next()?)?;
+        let mut value = table.get(parts.next()?)?;
+        for part in parts {
+            value = value.as_table()?.get(part)?;
+        }
+        Some(value)
+    }
+
+    /// Resolves `path` (relative to the directory of the configuration file `file`).
+    #[must_use]
+    pub fn resolve(file: &Path, path: &Path) -> PathBuf {
+        if path.is_absolute() {
+            path.to_owned()
+        } else {
+            file.parent().unwrap_or(Path::new(".")).join(path)
+        }
+    }
+
+    /// What moving from `self` to `new` takes.
+    pub fn plan_reload(&self, new: &Config) -> ReloadPlan {
+        let mut plan = ReloadPlan {
+            supervisor_changed: self.supervisor != new.supervisor,
+            live_changed: self.live_toml() != new.live_toml(),
+            ..ReloadPlan::default()
+        };
+        let mut changed = BTreeSet::new();
+        let sections: BTreeSet<&String> = self.sections.keys().chain(new.sections.keys()).collect();
+        for section in sections {
+            diff_tables(
+                section,
+                self.sections.get(section),
+                new.sections.get(section),
+                &mut changed,
+            );
+        }
+        for (name, spec) in &new.processes {
+            let Some(old) = self.processes.get(name) else {
+                plan.start.push(name.clone());
+                continue;
+            };
+            let structural = changed.iter().any(|key| {
+                let section = key.split('.').next().unwrap_or_default();
+                let uses = spec.sections.iter().any(|s| s == section)
+                    || old.sections.iter().any(|s| s == section);
+                uses && !(spec.live.contains(key) && old.live.contains(key))
+            });
+            if old != spec || structural {
+                plan.restart.push(name.clone());
+            }
+        }
+        plan.stop = self
+            .processes
+            .keys()
+            .filter(|n| !new.processes.contains_key(*n))
+            .cloned()
+            .collect();
+        plan
+    }
+}
+
+/// Adds the dotted keys that differ between two tables (below `prefix`) to `out`.
+fn diff_tables(prefix: &str, old: Option<&Table>, new: Option<&Table>, out: &mut BTreeSet<String>) {
+    let empty = Table::new();
+    let (old, new) = (old.unwrap_or(&empty), new.unwrap_or(&empty));
+    let keys: BTreeSet<&String> = old.keys().chain(new.keys()).collect();
+    for key in keys {
+        let path = format!("{prefix}.{key}");
+        match (old.get(key), new.get(key)) {
+            (Some(Value::Table(a)), Some(Value::Table(b))) => {
+                diff_tables(&path, Some(a), Some(b), out);
+            }
+            (a, b) if a != b => {
+                out.insert(path);
+            }
+            _ => {}
+        }
+    }
+}
+
+fn insert_path(doc: &mut Table, dotted: &str, value: Value) {
+    let mut parts: Vec<&str> = dotted.split('.').collect();
+    let last = parts.pop().unwrap_or_default();
+    let mut table = doc;
+    for part in parts {
+        let entry = table
+            .entry(part.to_owned())
+            .or_insert_with(|| Value::Table(Table::new()));
+        let Value::Table(next) = entry else { return };
+        table = next;
+    }
+    table.insert(last.to_owned(), value);
+}
+
+fn name_byte(b: u8) -> bool {
+    b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-'
+}
+
+fn line_at(text: &str, offset: usize) -> usize {
+    text.as_bytes()[..offset.min(text.len())]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count()
+        + 1
+}
+
+/// A [`ConfigError`] from a toml error: line from its span, serde's backticks turned into
+/// the plain form `unknown variant "x", expected one of a, b`.
+fn syntax_error(text: &str, file: &str, e: &toml::de::Error) -> ConfigError {
+    let message = e.message().trim();
+    let reason = match message.split_once(", expected") {
+        Some((head, tail)) => format!(
+            "{}, expected{}",
+            head.replace('`', "\""),
+            tail.replace('`', "")
+        ),
+        None => message.replace('`', "\""),
+    };
+    ConfigError {
+        file: file.to_owned(),
+        line: e.span().map(|span| line_at(text, span.start)),
+        key: String::new(),
+        reason,
+    }
+}
+
+/// The dotted key of the innermost key or value that contains `offset`.
+fn key_at(table: &DeTable<'_>, offset: usize, path: &mut Vec<String>) -> bool {
+    for (key, value) in table {
+        let in_key = key.span().contains(&offset);
+        let in_value = value.span().contains(&offset);
+        if let DeValue::Table(inner) = value.get_ref() {
+            path.push(key.get_ref().to_string());
+            if key_at(inner, offset, path) || in_key || in_value {
+                return true;
+            }
+            path.pop();
+        } else if in_key || in_value {
+            path.push(key.get_ref().to_string());
+            return true;
+        }
+    }
+    false
+}
+
+/// The line of the dotted key `dotted` (or of its longest existing prefix).
+fn line_of_key(text: &str, table: &DeTable<'_>, dotted: &str) -> Option<usize> {
+    let mut table = table;
+    let mut line = None;
+    for part in dotted.split('.') {
+        let (key, value): (&Spanned<_>, &Spanned<DeValue<'_>>) =
+            table.iter().find(|(k, _)| k.get_ref().as_ref() == part)?;
+        line = Some(line_at(text, key.span().start));
+        match value.get_ref() {
+            DeValue::Table(inner) => table = inner,
+            _ => break,
+        }
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BASE: &str = r#"
+[supervisor]
+state_dir = "/tmp/dapf-test"
+
+[processes.camera]
+binary = "dapf-teststage"
+sections = ["camera"]
+live = ["camera.gain"]
+
+[processes.apf]
+binary = "dapf-teststage"
+depends_on = ["camera"]
+sections = ["apf_test"]
+
+[camera]
+rate_hz = 30.0
+gain = 1.0
+
+[apf_test]
+rate_hz = 500.0
+"#;
+
+    fn parse(text: &str) -> Result<Config, ConfigError> {
+        Config::parse(text, "config/default.toml")
+    }
+
+    #[test]
+    fn a_valid_file_parses() {
+        let c = parse(BASE).expect("valid");
+        assert_eq!(c.processes.len(), 2);
+        assert_eq!(c.processes["camera"].restart, RestartPolicy::OnFailure);
+        assert_eq!(c.start_order().unwrap(), vec!["camera", "apf"]);
+        assert_eq!(c.stop_order(), vec!["apf", "camera"]);
+        assert_eq!(c.live_toml(), "[camera]\ngain = 1.0\n");
+        assert_eq!(c.lookup("apf_test.rate_hz"), Some(&Value::Float(500.0)));
+    }
+
+    #[test]
+    fn unknown_variants_name_file_line_and_key() {
+        let text = BASE.replace(
+            "binary = \"dapf-teststage\"\nsections = [\"camera\"]",
+            "binary = \"dapf-teststage\"\nrestart = \"sometimes\"\nsections = [\"camera\"]",
+        );
+        let err = parse(&text).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "config/default.toml:7: processes.camera.restart: unknown variant \"sometimes\", \
+             expected one of never, on-failure, always"
+        );
+    }
+
+    #[test]
+    fn unknown_fields_are_rejected_with_their_line() {
+        let text = BASE.replace("state_dir", "stat_dir");
+        let err = parse(&text).unwrap_err();
+        assert_eq!(err.line, Some(3), "{err}");
+        assert!(
+            err.to_string().contains("unknown field \"stat_dir\""),
+            "{err}"
+        );
+        let text = BASE.replace("depends_on", "depend_on");
+        let err = parse(&text).unwrap_err();
+        assert_eq!(err.line, Some(12), "{err}");
+        assert_eq!(err.key, "processes.apf.depend_on", "{err}");
+    }
+
+    #[test]
+    fn syntax_errors_have_a_line() {
+        let text = BASE.replace("gain = 1.0", "gain = = 1.0");
+        let err = parse(&text).unwrap_err();
+        assert_eq!(err.line, Some(17), "{err}");
+    }
+
+    #[test]
+    fn semantic_errors_point_at_the_key() {
+        let text = BASE.replace("depends_on = [\"camera\"]", "depends_on = [\"kamera\"]");
+        let err = parse(&text).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "config/default.toml:12: processes.apf.depends_on: \"kamera\" is not a process"
+        );
+        let text = BASE.replace(
+            "sections = [\"camera\"]",
+            "sections = [\"camera\"]\ndepends_on = [\"apf\"]",
+        );
+        let err = parse(&text).unwrap_err();
+        assert!(err.reason.contains("dependency cycle"), "{err}");
+        let text = BASE.replace("live = [\"camera.gain\"]", "live = [\"apf_test.gain\"]");
+        assert_eq!(parse(&text).unwrap_err().key, "processes.camera.live");
+    }
+
+    #[test]
+    fn live_changes_restart_nothing() {
+        let old = parse(BASE).unwrap();
+        let new = parse(&BASE.replace("gain = 1.0", "gain = 2.5")).unwrap();
+        let plan = old.plan_reload(&new);
+        assert!(plan.live_changed);
+        assert!(plan.restart.is_empty(), "{plan:?}");
+        assert_eq!(new.live_toml(), "[camera]\ngain = 2.5\n");
+    }
+
+    #[test]
+    fn structural_changes_restart_only_their_process() {
+        let old = parse(BASE).unwrap();
+        let new = parse(&BASE.replace("rate_hz = 500.0", "rate_hz = 250.0")).unwrap();
+        let plan = old.plan_reload(&new);
+        assert!(!plan.live_changed);
+        assert_eq!(plan.restart, vec!["apf"]);
+        let new = parse(&BASE.replace("rate_hz = 30.0", "rate_hz = 15.0")).unwrap();
+        assert_eq!(old.plan_reload(&new).restart, vec!["camera"]);
+        let new = parse(&BASE.replace(
+            "depends_on = [\"camera\"]",
+            "args = [\"-v\"]\ndepends_on = [\"camera\"]",
+        ))
+        .unwrap();
+        assert_eq!(old.plan_reload(&new).restart, vec!["apf"]);
+        assert_eq!(old.plan_reload(&old), ReloadPlan::default());
+    }
+
+    #[test]
+    fn backoff_doubles_up_to_the_limit() {
+        let c = parse(BASE).unwrap();
+        let p = &c.processes["camera"];
+        assert_eq!(
+            (1..=8).map(|a| p.backoff_ms(a)).collect::<Vec<_>>(),
+            vec![100, 200, 400, 800, 1600, 3200, 5000, 5000]
+        );
+    }
+}

@@ -1,1 +1,570 @@
-//! dapf-runtime
+//! # dapf-runtime
+//!
+//! The shell every dapf stage process runs in. A stage binary is this runtime plus one
+//! pure stage type implementing [`Stage`]:
+//!
+//! - an iceoryx2 node in the instance's namespace ([`iceoryx2_config`]), with iceoryx2's
+//!   own signal handling off;
+//! - typed publishers ([`Runtime::publisher`]) with the limits of
+//!   [`dapf_ipc_types::services`], and validating latest-sample readers
+//!   ([`Runtime::reader`], [`LatestReader`]);
+//! - a 10 Hz heartbeat on `health/<name>`: pid, state, cycles, measured rate, cycle-time
+//!   p50/p99/max, deadline misses, rejected samples, config generation, last error;
+//! - the live configuration from `config/live`, handed to [`Stage::apply_live`];
+//! - SIGTERM/SIGINT: the loop ends and [`Stage::stop_step`] runs until the stage is done
+//!   (the driver's controlled stop);
+//! - real-time set-up from the configuration (SCHED_FIFO, CPU affinity, `mlockall`):
+//!   refusals become health warnings and log lines, never errors ([`apply_rt`]);
+//! - an absolute-time periodic clock ([`PeriodicClock`], `clock_nanosleep` with
+//!   `TIMER_ABSTIME`);
+//! - `tracing` into a rotated per-process log file ([`init_logging`]).
+//!
+//! The supervisor passes a process its identity in the environment ([`env`]);
+//! [`RuntimeOptions::from_env`] reads it.
+//!
+//! ```no_run
+//! use dapf_runtime::{Cycle, Runtime, RuntimeOptions, Stage, StageError};
+//!
+//! struct Blink {
+//!     on: bool,
+//! }
+//!
+//! impl Stage for Blink {
+//!     fn period_ns(&self) -> u64 {
+//!         10_000_000 // 100 Hz
+//!     }
+//!     fn step(&mut self, cycle: &mut Cycle<'_>) -> Result<(), StageError> {
+//!         self.on = !self.on;
+//!         cycle.set_probe(f64::from(u8::from(self.on)));
+//!         Ok(())
+//!     }
+//! }
+//!
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let mut runtime = Runtime::new(RuntimeOptions::from_env()?)?;
+//! runtime.run(&mut Blink { on: false })?;
+//! # Ok(())
+//! # }
+//! ```
+
+#![warn(missing_docs)]
+
+mod clock;
+mod iox;
+mod logging;
+mod reader;
+mod rt;
+mod signals;
+mod stats;
+
+use std::path::PathBuf;
+
+use dapf_config::{Config as DapfConfig, ConfigError};
+use dapf_ipc_types::services::{
+    self, create_publisher, open_service, Message, PortCreateError, ServiceOpenError,
+};
+use dapf_ipc_types::{Health, LiveConfig, ProcessState, SampleHeader, ValidationError};
+use iceoryx2::node::NodeCreationFailure;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+
+pub use clock::{monotonic_ns, sleep_until_ns, PeriodicClock, Tick};
+pub use iox::{
+    cleanup_dead_nodes, iceoryx2_config, list_nodes, remove_instance_segment, IoxConfigError,
+    NodeCensus,
+};
+pub use logging::{init_logging, LogGuard, LOG_SUFFIX};
+pub use reader::{LatestReader, ReaderCreateError};
+pub use rt::{apply_rt, RtReport, RtRequest};
+pub use signals::{install_signal_handlers, request_shutdown, shutdown_requested, take_hangup};
+pub use stats::{CycleReport, CycleStats};
+
+/// Heartbeat period, ns (10 Hz).
+pub const HEARTBEAT_PERIOD_NS: u64 = 100_000_000;
+
+/// The environment through which the supervisor tells a process who it is.
+pub mod env {
+    /// The process name: `<name>` of `health/<name>` and of `[processes.<name>]`.
+    pub const NAME: &str = "DAPF_PROCESS_NAME";
+    /// Path of the configuration file the process runs with.
+    pub const CONFIG: &str = "DAPF_CONFIG";
+    /// Prefix of the instance's iceoryx2 resources.
+    pub const IOX_PREFIX: &str = "DAPF_IOX_PREFIX";
+    /// Directory of the log files; unset = log to stderr.
+    pub const LOG_DIR: &str = "DAPF_LOG_DIR";
+}
+
+/// A stage's error: what went wrong, for the log and `Health::last_error`.
+pub type StageError = Box<dyn std::error::Error + Send + Sync>;
+
+/// Failure to set up a process.
+#[non_exhaustive]
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeInitError {
+    /// A variable of [`env`] is missing or invalid.
+    #[error("environment variable {var}: {reason}")]
+    Env {
+        /// The variable.
+        var: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The configuration file is invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The configuration has no `[processes.<name>]` for this process.
+    #[error("the configuration has no [processes.{0}]")]
+    UnknownProcess(String),
+    /// A stage section is missing or does not match the stage's schema.
+    #[error("[{section}]: {reason}")]
+    Section {
+        /// The section.
+        section: String,
+        /// What is wrong, with the key.
+        reason: String,
+    },
+    /// The iceoryx2 prefix is invalid.
+    #[error(transparent)]
+    Iox(#[from] IoxConfigError),
+    /// The process name does not fit a heartbeat.
+    #[error("process name: {0}")]
+    Name(#[from] ValidationError),
+    /// iceoryx2 could not create the node.
+    #[error("iceoryx2 node could not be created: {0:?}")]
+    Node(NodeCreationFailure),
+    /// A service could not be opened.
+    #[error(transparent)]
+    Service(#[from] ServiceOpenError),
+    /// A publisher could not be created.
+    #[error(transparent)]
+    Port(#[from] PortCreateError),
+    /// A subscriber could not be created.
+    #[error(transparent)]
+    Reader(#[from] ReaderCreateError),
+    /// The signal handlers could not be installed.
+    #[error("signal handlers could not be installed: {0}")]
+    Signals(nix::Error),
+    /// The first heartbeat could not be sent.
+    #[error(transparent)]
+    Heartbeat(#[from] RunError),
+}
+
+/// Failure while running: the heartbeat could not be sent.
+#[non_exhaustive]
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// iceoryx2 refused to send a heartbeat.
+    #[error("heartbeat could not be sent: {0:?}")]
+    Heartbeat(iceoryx2::port::SendError),
+}
+
+/// Who a process is and how it is set up; usually from [`RuntimeOptions::from_env`].
+#[derive(Debug, Clone)]
+pub struct RuntimeOptions {
+    /// Process name.
+    pub name: String,
+    /// Prefix of the instance's iceoryx2 resources.
+    pub iceoryx2_prefix: String,
+    /// The configuration the process runs with, when it has one.
+    pub config: Option<DapfConfig>,
+    /// Real-time set-up.
+    pub rt: RtRequest,
+    /// Log directory; `None` = stderr.
+    pub log_dir: Option<PathBuf>,
+    /// Rotated log files to keep.
+    pub log_max_files: usize,
+}
+
+impl RuntimeOptions {
+    /// A process `name` with the default prefix, no configuration, no real-time set-up,
+    /// logging to stderr.
+    #[must_use]
+    pub fn new(name: &str) -> Self {
+        Self {
+            name: name.to_owned(),
+            iceoryx2_prefix: dapf_config::SupervisorSection::default().iceoryx2_prefix,
+            config: None,
+            rt: RtRequest::default(),
+            log_dir: None,
+            log_max_files: 5,
+        }
+    }
+
+    /// Reads [`env`]: the name, the configuration file (and from it this process's
+    /// real-time set-up), the iceoryx2 prefix and the log directory.
+    pub fn from_env() -> Result<Self, RuntimeInitError> {
+        let var = |var: &'static str| {
+            std::env::var(var).map_err(|e| RuntimeInitError::Env {
+                var,
+                reason: e.to_string(),
+            })
+        };
+        let mut options = Self::new(&var(env::NAME)?);
+        if let Ok(path) = var(env::CONFIG) {
+            let config = DapfConfig::load(path.as_ref())?;
+            let spec = config
+                .processes
+                .get(&options.name)
+                .ok_or_else(|| RuntimeInitError::UnknownProcess(options.name.clone()))?;
+            options.rt = RtRequest {
+                priority: spec.rt.priority,
+                cpus: spec.rt.cpus.clone(),
+                mlock: spec.rt.mlock,
+            };
+            options.iceoryx2_prefix = config.supervisor.iceoryx2_prefix.clone();
+            options.log_max_files = config.supervisor.log_max_files;
+            options.config = Some(config);
+        }
+        if let Ok(prefix) = var(env::IOX_PREFIX) {
+            options.iceoryx2_prefix = prefix;
+        }
+        options.log_dir = var(env::LOG_DIR).ok().map(PathBuf::from);
+        Ok(options)
+    }
+}
+
+/// What a stage's [`Stage::stop_step`] says about its shutdown.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[must_use]
+pub enum StopProgress {
+    /// Stopped; the process may exit.
+    Done,
+    /// Still stopping (the robot is still moving): call again next cycle.
+    Continue,
+}
+
+/// One cycle's context, handed to [`Stage::step`].
+#[derive(Debug)]
+pub struct Cycle<'a> {
+    /// When the cycle started, `CLOCK_MONOTONIC` ns.
+    pub now_ns: u64,
+    /// When the cycle was due, ns.
+    pub release_ns: u64,
+    /// Cycles before this one.
+    pub index: u64,
+    health: &'a mut Health,
+}
+
+impl Cycle<'_> {
+    /// Sets the figure reported in `Health::probe`.
+    pub fn set_probe(&mut self, value: f64) {
+        if value.is_finite() {
+            self.health.probe = value;
+        }
+    }
+
+    /// Counts input samples the stage rejected (e.g. [`LatestReader::rejected`] deltas).
+    pub fn count_rejected(&mut self, samples: u64) {
+        self.health.rejected_samples += samples;
+    }
+}
+
+/// A stage as the runtime drives it: periodic steps, live configuration, a shutdown.
+pub trait Stage {
+    /// Period of the main loop, ns.
+    fn period_ns(&self) -> u64;
+
+    /// Applies a new live configuration (TOML of stage sections, see
+    /// `dapf_config::Config::live_toml`); an error keeps the previous values.
+    fn apply_live(&mut self, toml: &str) -> Result<(), StageError> {
+        let _ = toml;
+        Ok(())
+    }
+
+    /// One cycle. An error makes the process report unhealthy with that error until a
+    /// cycle succeeds again.
+    fn step(&mut self, cycle: &mut Cycle<'_>) -> Result<(), StageError>;
+
+    /// One cycle of the shutdown after SIGTERM/SIGINT; the default stops at once.
+    fn stop_step(&mut self, cycle: &mut Cycle<'_>) -> StopProgress {
+        let _ = cycle;
+        StopProgress::Done
+    }
+}
+
+/// The runtime of one process: node, heartbeat, live configuration, logging.
+pub struct Runtime {
+    name: String,
+    config: Option<DapfConfig>,
+    iox_config: Config,
+    node: Node<ipc::Service>,
+    health_publisher: Publisher<ipc::Service, Health, ()>,
+    health: Health,
+    live: LatestReader<LiveConfig>,
+    live_seen: u64,
+    live_rejected: u64,
+    stats: CycleStats,
+    seq: u64,
+    next_heartbeat_ns: u64,
+    _log: LogGuard,
+}
+
+impl core::fmt::Debug for Runtime {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Runtime")
+            .field("name", &self.name)
+            .field("health", &self.health)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Runtime {
+    /// Sets the process up: logging, signal handlers, real-time set-up, node, heartbeat
+    /// (first one: starting), live-configuration subscription.
+    pub fn new(options: RuntimeOptions) -> Result<Self, RuntimeInitError> {
+        let log = init_logging(
+            &options.name,
+            options.log_dir.as_deref(),
+            options.log_max_files,
+        );
+        install_signal_handlers().map_err(RuntimeInitError::Signals)?;
+        let rt = apply_rt(&options.rt);
+        for message in &rt.messages {
+            tracing::warn!("{message}; running without it");
+        }
+        let iox_config = iceoryx2_config(&options.iceoryx2_prefix)?;
+        let node = NodeBuilder::new()
+            .name(
+                &NodeName::new(&options.name).map_err(|e| RuntimeInitError::Env {
+                    var: env::NAME,
+                    reason: format!("not a node name: {e:?}"),
+                })?,
+            )
+            .config(&iox_config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(RuntimeInitError::Node)?;
+        let health_service =
+            open_service::<ipc::Service, Health>(&node, &services::health_service(&options.name))?;
+        let health_publisher = create_publisher(&health_service)?;
+        let _ = health_publisher.update_connections();
+        let now = monotonic_ns();
+        let mut health = Health::new(
+            SampleHeader::origin(0, now),
+            std::process::id(),
+            &options.name,
+            ProcessState::Starting,
+        )?;
+        health.warnings = rt.warnings;
+        health.set_last_error(&rt.messages.join("; "));
+        let live = LatestReader::new(&node, services::CONFIG_LIVE)?;
+        let mut runtime = Self {
+            name: options.name,
+            config: options.config,
+            iox_config,
+            node,
+            health_publisher,
+            health,
+            live,
+            live_seen: 0,
+            live_rejected: 0,
+            stats: CycleStats::new(now),
+            seq: 0,
+            next_heartbeat_ns: now,
+            _log: log,
+        };
+        runtime.heartbeat(now)?;
+        tracing::info!(pid = std::process::id(), "{} starting", runtime.name);
+        Ok(runtime)
+    }
+
+    /// The process name.
+    #[must_use]
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The iceoryx2 node, for ports the runtime has no helper for (frames).
+    #[must_use]
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    /// The iceoryx2 configuration of the instance.
+    #[must_use]
+    pub fn iceoryx2_config(&self) -> &Config {
+        &self.iox_config
+    }
+
+    /// The configuration the process was started with, if any.
+    #[must_use]
+    pub fn config(&self) -> Option<&DapfConfig> {
+        self.config.as_ref()
+    }
+
+    /// The stage section `[section]` as the stage's typed schema (which should reject
+    /// unknown fields); an absent section is `T::default()`-like only if `T` accepts an
+    /// empty table.
+    pub fn section<T: serde::de::DeserializeOwned>(
+        &self,
+        section: &str,
+    ) -> Result<T, RuntimeInitError> {
+        let table = self
+            .config
+            .as_ref()
+            .and_then(|c| c.sections.get(section))
+            .cloned()
+            .unwrap_or_default();
+        table
+            .try_into()
+            .map_err(|e: toml::de::Error| RuntimeInitError::Section {
+                section: section.to_owned(),
+                reason: e.message().to_owned(),
+            })
+    }
+
+    /// A publisher on the message service `service` with `T`'s limits, connected.
+    pub fn publisher<T: Message>(
+        &self,
+        service: &str,
+    ) -> Result<Publisher<ipc::Service, T, ()>, RuntimeInitError> {
+        let factory = open_service::<ipc::Service, T>(&self.node, service)?;
+        let publisher = create_publisher(&factory)?;
+        let _ = publisher.update_connections();
+        Ok(publisher)
+    }
+
+    /// A validating latest-sample reader of the message service `service`.
+    pub fn reader<T: Message>(&self, service: &str) -> Result<LatestReader<T>, RuntimeInitError> {
+        Ok(LatestReader::new(&self.node, service)?)
+    }
+
+    /// The heartbeat as it will be sent next.
+    #[must_use]
+    pub fn health(&self) -> &Health {
+        &self.health
+    }
+
+    /// Sends a heartbeat now (stamped `now_ns`) with the current statistics.
+    pub fn heartbeat(&mut self, now_ns: u64) -> Result<(), RunError> {
+        let report = self.stats.report(now_ns);
+        self.seq += 1;
+        let h = &mut self.health;
+        h.header = SampleHeader::origin(self.seq, now_ns);
+        h.cycles = report.cycles;
+        h.rate_hz = report.rate_hz;
+        h.cycle_p50_us = report.p50_us;
+        h.cycle_p99_us = report.p99_us;
+        h.cycle_max_us = report.max_us;
+        h.deadline_misses = report.deadline_misses;
+        self.health_publisher
+            .send_copy(*h)
+            .map_err(RunError::Heartbeat)?;
+        self.next_heartbeat_ns = now_ns + HEARTBEAT_PERIOD_NS;
+        Ok(())
+    }
+
+    fn set_state(&mut self, state: ProcessState) {
+        self.health.state = state.into();
+    }
+
+    fn poll_live<S: Stage>(&mut self, stage: &mut S) {
+        let Some(live) = self.live.poll().copied() else {
+            return;
+        };
+        if live.generation <= self.live_seen {
+            return;
+        }
+        self.live_seen = live.generation;
+        match live
+            .toml()
+            .map_err(StageError::from)
+            .and_then(|text| stage.apply_live(text))
+        {
+            Ok(()) => {
+                self.health.config_generation = live.generation;
+                tracing::info!(generation = live.generation, "live configuration applied");
+            }
+            Err(e) => {
+                let message = format!("live configuration {} rejected: {e}", live.generation);
+                tracing::warn!("{message}");
+                self.health.set_last_error(&message);
+            }
+        }
+    }
+
+    /// Runs `stage` until SIGTERM/SIGINT: periodic steps on absolute deadlines, live
+    /// configuration between steps, a heartbeat every 100 ms and at each change between
+    /// healthy and unhealthy; then the stage's shutdown
+    /// and a last heartbeat saying stopped.
+    pub fn run<S: Stage>(&mut self, stage: &mut S) -> Result<(), RunError> {
+        let mut clock = PeriodicClock::new(stage.period_ns());
+        let mut index = 0;
+        loop {
+            // Slow loops still heartbeat at 10 Hz.
+            while self.next_heartbeat_ns < clock.next_release_ns() && !shutdown_requested() {
+                sleep_until_ns(self.next_heartbeat_ns);
+                let now = monotonic_ns();
+                if now >= self.next_heartbeat_ns {
+                    self.heartbeat(now)?;
+                }
+            }
+            let Some(tick) = clock.wait_unless(shutdown_requested) else {
+                break;
+            };
+            let start = monotonic_ns();
+            self.poll_live(stage);
+            let live_rejected = self.live.rejected();
+            self.health.rejected_samples += live_rejected - self.live_rejected;
+            self.live_rejected = live_rejected;
+            let mut cycle = Cycle {
+                now_ns: start,
+                release_ns: tick.release_ns,
+                index,
+                health: &mut self.health,
+            };
+            let result = stage.step(&mut cycle);
+            index += 1;
+            let mut changed = false;
+            match result {
+                Ok(()) => {
+                    if self.health.state != u32::from(ProcessState::Healthy) {
+                        tracing::info!("{} healthy", self.name);
+                        self.set_state(ProcessState::Healthy);
+                        changed = true;
+                    }
+                }
+                Err(e) => {
+                    if self.health.state != u32::from(ProcessState::Unhealthy) {
+                        tracing::warn!("{} unhealthy: {e}", self.name);
+                        self.set_state(ProcessState::Unhealthy);
+                        changed = true;
+                    }
+                    self.health.set_last_error(&e.to_string());
+                }
+            }
+            let end = monotonic_ns();
+            self.stats
+                .record(end - start, end > tick.deadline_ns || tick.skipped > 0);
+            // A state change is reported at once, the rest at 10 Hz.
+            if changed || end >= self.next_heartbeat_ns {
+                self.heartbeat(end)?;
+            }
+        }
+        tracing::info!("{} stopping", self.name);
+        self.set_state(ProcessState::Stopping);
+        self.heartbeat(monotonic_ns())?;
+        loop {
+            let tick = clock.wait();
+            let mut cycle = Cycle {
+                now_ns: monotonic_ns(),
+                release_ns: tick.release_ns,
+                index,
+                health: &mut self.health,
+            };
+            index += 1;
+            let now_ns = cycle.now_ns;
+            if stage.stop_step(&mut cycle) == StopProgress::Done {
+                break;
+            }
+            if now_ns >= self.next_heartbeat_ns {
+                self.heartbeat(now_ns)?;
+            }
+        }
+        self.set_state(ProcessState::Stopped);
+        self.heartbeat(monotonic_ns())?;
+        tracing::info!("{} stopped", self.name);
+        Ok(())
+    }
+}

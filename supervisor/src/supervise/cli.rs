@@ -1,0 +1,448 @@
+//! The commands: `start`, `stop`, `status`, `reload`, `logs`, `config check`, and the
+//! hidden `supervise` that runs the daemon.
+//!
+//! Exit codes: 0 success; 1 the command failed (no supervisor running, start-up failed,
+//! reload rejected); 2 invalid configuration or arguments.
+
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, Context, Result};
+use clap::{Args, Subcommand};
+use dapf_config::{Config, SupervisorSection};
+use dapf_runtime::{cleanup_dead_nodes, iceoryx2_config};
+use nix::sys::signal::{kill, killpg, Signal};
+use nix::unistd::Pid;
+
+use super::daemon::{self, EXIT_ALREADY_RUNNING};
+use super::state::{self, Paths, Phase, Status};
+
+/// The default configuration file.
+const DEFAULT_CONFIG: &str = "config/default.toml";
+
+/// Which instance a command talks to.
+#[derive(Args, Debug, Clone)]
+pub struct Instance {
+    /// Configuration file; its `[supervisor] state_dir` identifies the instance.
+    #[arg(short = 'c', long = "config", default_value = DEFAULT_CONFIG)]
+    pub config: PathBuf,
+}
+
+/// `dapf start`.
+#[derive(Args, Debug)]
+pub struct StartArgs {
+    #[command(flatten)]
+    instance: Instance,
+    /// Run the supervisor in this process instead of detaching it.
+    #[arg(long)]
+    foreground: bool,
+}
+
+/// `dapf stop`.
+#[derive(Args, Debug)]
+pub struct StopArgs {
+    #[command(flatten)]
+    instance: Instance,
+}
+
+/// `dapf status`.
+#[derive(Args, Debug)]
+pub struct StatusArgs {
+    #[command(flatten)]
+    instance: Instance,
+    /// One JSON object: {"supervisor":{..},"processes":[..]}.
+    #[arg(long)]
+    json: bool,
+    /// Refresh every 500 ms until interrupted.
+    #[arg(long)]
+    watch: bool,
+}
+
+/// `dapf reload`.
+#[derive(Args, Debug)]
+pub struct ReloadArgs {
+    #[command(flatten)]
+    instance: Instance,
+}
+
+/// `dapf logs`.
+#[derive(Args, Debug)]
+pub struct LogsArgs {
+    #[command(flatten)]
+    instance: Instance,
+    /// Process whose log to show; `supervisor` by default.
+    #[arg(default_value = "supervisor")]
+    process: String,
+    /// Keep printing what is appended.
+    #[arg(short = 'f', long)]
+    follow: bool,
+}
+
+/// `dapf config`.
+#[derive(Args, Debug)]
+pub struct ConfigArgs {
+    #[command(subcommand)]
+    command: ConfigCommand,
+}
+
+#[derive(Subcommand, Debug)]
+enum ConfigCommand {
+    /// Validates a configuration file and prints its processes in start order.
+    Check {
+        /// The file.
+        file: PathBuf,
+    },
+}
+
+/// `dapf supervise` (hidden): the daemon itself.
+#[derive(Args, Debug)]
+pub struct SuperviseArgs {
+    #[command(flatten)]
+    instance: Instance,
+}
+
+/// An error that already has its message printed and its exit code.
+#[derive(Debug)]
+struct Exit(u8, String);
+
+impl std::fmt::Display for Exit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.1)
+    }
+}
+
+impl std::error::Error for Exit {}
+
+fn fail(code: u8, message: impl Into<String>) -> anyhow::Error {
+    Exit(code, message.into()).into()
+}
+
+/// Runs a supervisor command; prints its error and maps it to the exit code.
+pub fn finish(result: Result<ExitCode>) -> Result<ExitCode> {
+    match result {
+        Err(e) => match e.downcast_ref::<Exit>() {
+            Some(Exit(code, message)) => {
+                eprintln!("dapf: {message}");
+                Ok(ExitCode::from(*code))
+            }
+            None => Err(e),
+        },
+        ok => ok,
+    }
+}
+
+/// The validated configuration and its paths (for `start`).
+fn load(config: &Path) -> Result<(Config, Paths)> {
+    let parsed = Config::load(config).map_err(|e| fail(2, e.to_string()))?;
+    let paths = Paths::new(config, &parsed.supervisor)?;
+    Ok((parsed, paths))
+}
+
+/// The `[supervisor]` section and paths of a possibly broken file (for the commands that
+/// talk to a running instance).
+fn locate(config: &Path) -> Result<(SupervisorSection, Paths)> {
+    let supervisor = state::locate(config).map_err(|e| fail(2, e.to_string()))?;
+    let paths = Paths::new(config, &supervisor)?;
+    Ok((supervisor, paths))
+}
+
+fn no_supervisor(paths: &Paths) -> anyhow::Error {
+    fail(
+        1,
+        format!(
+            "no supervisor is running (state dir {})",
+            paths.state_dir.display()
+        ),
+    )
+}
+
+/// `dapf start`.
+pub fn start(args: StartArgs) -> Result<ExitCode> {
+    let (config, paths) = load(&args.instance.config)?;
+    paths.create_dirs()?;
+    if let Some(pid) = paths.running_daemon()? {
+        return Err(fail(
+            1,
+            format!(
+                "a supervisor is already running (pid {pid}, state dir {})",
+                paths.state_dir.display()
+            ),
+        ));
+    }
+    let iox = iceoryx2_config(&config.supervisor.iceoryx2_prefix)?;
+    let cleaned = cleanup_dead_nodes(&iox);
+    if cleaned > 0 {
+        println!("removed the stale resources of {cleaned} dead iceoryx2 nodes");
+    }
+    let _ = std::fs::remove_file(paths.status_file());
+    if args.foreground {
+        let code = daemon::run(&paths.config_file)?;
+        return Ok(ExitCode::from(u8::try_from(code).unwrap_or(1)));
+    }
+    let exe = std::env::current_exe().context("own executable")?;
+    let out = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(paths.log_dir.join("supervisor.out"))?;
+    let mut command = Command::new(exe);
+    command
+        .arg("supervise")
+        .arg("-c")
+        .arg(&paths.config_file)
+        .stdin(Stdio::null())
+        .stdout(out.try_clone()?)
+        .stderr(out);
+    // SAFETY: setsid is async-signal-safe; it detaches the daemon from our session.
+    unsafe {
+        command.pre_exec(|| {
+            nix::unistd::setsid().map_err(std::io::Error::from)?;
+            Ok(())
+        });
+    }
+    let mut child = command.spawn().context("cannot start the supervisor")?;
+    let budget = Duration::from_millis(
+        config.supervisor.start_timeout_ms * (config.processes.len() as u64 + 1),
+    ) + Duration::from_secs(5);
+    let begin = Instant::now();
+    loop {
+        if let Some(exit) = child.try_wait()? {
+            if exit.code() == Some(EXIT_ALREADY_RUNNING) {
+                return Err(fail(1, "a supervisor is already running"));
+            }
+            return Err(fail(
+                1,
+                format!(
+                    "start-up failed: supervisor exited ({exit}); see {}",
+                    paths.log_dir.display()
+                ),
+            ));
+        }
+        if let Ok(status) = Status::read(&paths) {
+            match status.supervisor.phase {
+                Phase::Running => {
+                    print_table(&status, &mut std::io::stdout())?;
+                    return Ok(ExitCode::SUCCESS);
+                }
+                Phase::Failed => {
+                    let reason = status.supervisor.error.unwrap_or_default();
+                    let _ = child.wait();
+                    return Err(fail(1, format!("start-up failed: {reason}")));
+                }
+                Phase::Starting | Phase::Stopping => {}
+            }
+        }
+        if begin.elapsed() > budget {
+            let _ = kill(Pid::from_raw(child.id() as i32), Signal::SIGTERM);
+            return Err(fail(
+                1,
+                format!("start-up timed out after {} s", budget.as_secs()),
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// `dapf supervise`.
+pub fn supervise(args: SuperviseArgs) -> Result<ExitCode> {
+    let code = daemon::run(&args.instance.config)?;
+    Ok(ExitCode::from(u8::try_from(code).unwrap_or(1)))
+}
+
+/// `dapf stop`.
+pub fn stop(args: StopArgs) -> Result<ExitCode> {
+    let (supervisor, paths) = locate(&args.instance.config)?;
+    let Some(pid) = paths.running_daemon()? else {
+        return Err(no_supervisor(&paths));
+    };
+    let last = Status::read(&paths).ok();
+    kill(Pid::from_raw(pid), Signal::SIGTERM).context("cannot signal the supervisor")?;
+    let processes = last.as_ref().map_or(8, |s| s.processes.len()) as u64;
+    let budget = Duration::from_millis(supervisor.stop_timeout_ms * (processes + 1))
+        + Duration::from_secs(5);
+    let begin = Instant::now();
+    while paths.running_daemon()?.is_some() {
+        if begin.elapsed() > budget {
+            eprintln!(
+                "dapf: the supervisor did not stop within {} s; killing it and its processes",
+                budget.as_secs()
+            );
+            let _ = kill(Pid::from_raw(pid), Signal::SIGKILL);
+            for row in last.iter().flat_map(|s| &s.processes) {
+                if let Some(p) = row.pid {
+                    let _ = killpg(Pid::from_raw(p), Signal::SIGKILL);
+                }
+            }
+            std::thread::sleep(Duration::from_millis(200));
+            let iox = iceoryx2_config(&supervisor.iceoryx2_prefix)?;
+            cleanup_dead_nodes(&iox);
+            return Ok(ExitCode::from(1));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    println!("stopped");
+    Ok(ExitCode::SUCCESS)
+}
+
+fn running_status(paths: &Paths) -> Result<Status> {
+    if paths.running_daemon()?.is_none() {
+        return Err(no_supervisor(paths));
+    }
+    Status::read(paths).map_err(|e| fail(1, format!("supervisor status unavailable: {e:#}")))
+}
+
+fn cell(value: Option<String>) -> String {
+    value.unwrap_or_else(|| "-".into())
+}
+
+fn print_table(status: &Status, out: &mut impl Write) -> Result<()> {
+    writeln!(
+        out,
+        "{:<16} {:<10} {:>8} {:>10} {:>8} {:>9} {:>10} {:>7} {:>8}  last error",
+        "process", "state", "pid", "uptime s", "restarts", "rate Hz", "p99 us", "misses", "beat ms"
+    )?;
+    for p in &status.processes {
+        writeln!(
+            out,
+            "{:<16} {:<10} {:>8} {:>10.1} {:>8} {:>9} {:>10} {:>7} {:>8}  {}",
+            p.name,
+            serde_json::to_value(p.state)?.as_str().unwrap_or("?"),
+            cell(p.pid.map(|v| v.to_string())),
+            p.uptime_s,
+            p.restarts,
+            cell(p.rate_hz.map(|v| format!("{v:.1}"))),
+            cell(p.p99_cycle_us.map(|v| format!("{v:.1}"))),
+            cell(p.deadline_misses.map(|v| v.to_string())),
+            cell(p.heartbeat_age_ms.map(|v| format!("{v:.0}"))),
+            p.last_error.as_deref().unwrap_or(""),
+        )?;
+    }
+    Ok(())
+}
+
+/// `dapf status`.
+pub fn status(args: StatusArgs) -> Result<ExitCode> {
+    let (_, paths) = locate(&args.instance.config)?;
+    let mut out = std::io::stdout().lock();
+    loop {
+        let mut status = running_status(&paths)?;
+        // The file is up to 50 ms old: age the heartbeats by that much.
+        let file_age_ms = dapf_runtime::monotonic_ns()
+            .saturating_sub(status.supervisor.updated_mono_ns) as f64
+            / 1e6;
+        for p in &mut status.processes {
+            if let Some(age) = &mut p.heartbeat_age_ms {
+                *age += file_age_ms;
+            }
+        }
+        if args.watch && !args.json {
+            write!(out, "\x1b[2J\x1b[H")?;
+        }
+        if args.json {
+            writeln!(out, "{}", serde_json::to_string(&status)?)?;
+        } else {
+            print_table(&status, &mut out)?;
+        }
+        out.flush()?;
+        if !args.watch {
+            return Ok(ExitCode::SUCCESS);
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    }
+}
+
+/// `dapf reload`.
+pub fn reload(args: ReloadArgs) -> Result<ExitCode> {
+    let (supervisor, paths) = locate(&args.instance.config)?;
+    let Some(pid) = paths.running_daemon()? else {
+        return Err(no_supervisor(&paths));
+    };
+    let before = running_status(&paths)?;
+    let file = before.supervisor.config.clone();
+    if let Err(e) = Config::load(&file) {
+        return Err(fail(
+            2,
+            format!("{e}\ndapf: reload rejected; the running configuration stays"),
+        ));
+    }
+    kill(Pid::from_raw(pid), Signal::SIGHUP).context("cannot signal the supervisor")?;
+    let budget = Duration::from_millis(supervisor.stop_timeout_ms + supervisor.start_timeout_ms)
+        * (before.processes.len() as u32 + 1)
+        + Duration::from_secs(5);
+    let begin = Instant::now();
+    while begin.elapsed() < budget {
+        if let Ok(now) = Status::read(&paths) {
+            if now.supervisor.reload_seq > before.supervisor.reload_seq {
+                let message = now.supervisor.last_reload.unwrap_or_default();
+                if message.starts_with("rejected") {
+                    return Err(fail(1, message));
+                }
+                println!("{message}");
+                return Ok(ExitCode::SUCCESS);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Err(fail(1, "the supervisor did not confirm the reload"))
+}
+
+/// `dapf config check`.
+pub fn config(args: ConfigArgs) -> Result<ExitCode> {
+    let ConfigCommand::Check { file } = args.command;
+    let config = Config::load(&file).map_err(|e| fail(2, e.to_string()))?;
+    let order = config.start_order().map_err(|e| anyhow!(e))?;
+    println!(
+        "{}: valid; processes in start order: {}",
+        file.display(),
+        order.join(", ")
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The newest log file of `process`: `<name>.<date>.log`.
+fn newest_log(dir: &Path, process: &str) -> Result<PathBuf> {
+    let prefix = format!("{process}.");
+    let suffix = format!(".{}", dapf_runtime::LOG_SUFFIX);
+    let mut logs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("{}: cannot read", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with(&prefix) && n.ends_with(&suffix))
+        })
+        .collect();
+    logs.sort();
+    logs.pop()
+        .ok_or_else(|| fail(1, format!("no log of {process} in {}", dir.display())))
+}
+
+/// `dapf logs`.
+pub fn logs(args: LogsArgs) -> Result<ExitCode> {
+    let (_, paths) = locate(&args.instance.config)?;
+    let mut path = newest_log(&paths.log_dir, &args.process)?;
+    let mut file = std::fs::File::open(&path)?;
+    let mut out = std::io::stdout().lock();
+    let mut buffer = Vec::new();
+    loop {
+        buffer.clear();
+        file.read_to_end(&mut buffer)?;
+        out.write_all(&buffer)?;
+        out.flush()?;
+        if !args.follow {
+            return Ok(ExitCode::SUCCESS);
+        }
+        std::thread::sleep(Duration::from_millis(200));
+        // A rotation starts a new file: follow it from its start.
+        let newest = newest_log(&paths.log_dir, &args.process)?;
+        if newest != path {
+            path = newest;
+            file = std::fs::File::open(&path)?;
+        } else {
+            let position = file.stream_position()?;
+            file.seek(SeekFrom::Start(position))?;
+        }
+    }
+}

@@ -1,0 +1,751 @@
+//! The real supervisor (`dapf start`) with real stage processes (`dapf-teststage`, built
+//! on dapf-runtime, standing in for the pipeline stages that do not exist yet): start,
+//! kill -9 detection and restart, heartbeat loss, stop, live and structural reloads, a
+//! rejected config and a second start.
+//!
+//! Each test has its own state directory and iceoryx2 prefix, so tests run in parallel.
+//! Every command runs under a watchdog; every wait has a deadline; a test that fails
+//! still stops its supervisor and kills what is left (see `Instance`'s `Drop`). Times are
+//! printed, never asserted.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use dapf_runtime::{
+    cleanup_dead_nodes, iceoryx2_config, list_nodes, monotonic_ns, remove_instance_segment,
+};
+use nix::sys::signal::{kill, killpg, Signal};
+use nix::unistd::Pid;
+use serde_json::Value;
+
+/// Longest any one command or wait may take.
+const WATCHDOG: Duration = Duration::from_secs(60);
+
+const DAPF: &str = env!("CARGO_BIN_EXE_dapf");
+
+/// The configuration every test starts from; `{state}` and `{prefix}` are filled in.
+const CONFIG: &str = r#"# supervisor integration test
+[supervisor]
+state_dir = "{state}"
+iceoryx2_prefix = "{prefix}"
+heartbeat_timeout_periods = 3
+start_timeout_ms = 20000
+stop_timeout_ms = 3000
+
+[processes.camera]
+binary = "dapf-teststage"
+sections = ["camera"]
+live = ["camera.gain"]
+backoff_initial_ms = 10
+
+[processes.apf]
+binary = "dapf-teststage"
+depends_on = ["camera"]
+sections = ["apf"]
+backoff_initial_ms = 10
+
+[processes.driver]
+binary = "dapf-teststage"
+depends_on = ["apf"]
+sections = ["driver"]
+backoff_initial_ms = 10
+
+[processes.driver.rt]
+priority = 10
+mlock = true
+
+[camera]
+rate_hz = 30.0
+gain = 1.0
+
+[apf]
+rate_hz = 200.0
+
+[driver]
+rate_hz = 500.0
+"#;
+
+const NAMES: [&str; 3] = ["camera", "apf", "driver"];
+
+struct Instance {
+    dir: PathBuf,
+    config: PathBuf,
+    prefix: String,
+}
+
+fn run_with_watchdog(command: &mut Command) -> Output {
+    let mut child = command
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn dapf");
+    let start = Instant::now();
+    loop {
+        if child.try_wait().expect("try_wait").is_some() {
+            return child.wait_with_output().expect("output");
+        }
+        if start.elapsed() > WATCHDOG {
+            let _ = child.kill();
+            let output = child.wait_with_output().expect("output");
+            panic!("{command:?} did not finish within {WATCHDOG:?}: {output:?}");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+impl Instance {
+    fn new(test: &str) -> Self {
+        let dir = PathBuf::from(format!("/tmp/dapf-it-{test}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("test dir");
+        let prefix = format!("dapf_it_{test}_{}_", std::process::id());
+        let instance = Self {
+            config: dir.join("dapf.toml"),
+            dir,
+            prefix,
+        };
+        instance.write_config(&instance.template());
+        instance
+    }
+
+    fn template(&self) -> String {
+        CONFIG
+            .replace("{state}", &self.dir.join("state").display().to_string())
+            .replace("{prefix}", &self.prefix)
+    }
+
+    /// Replaces the configuration file the way editors do: a new file renamed over it.
+    fn write_config(&self, text: &str) {
+        let tmp = self.dir.join("dapf.toml.new");
+        std::fs::write(&tmp, text).expect("write config");
+        std::fs::rename(&tmp, &self.config).expect("rename config");
+    }
+
+    fn dapf(&self, args: &[&str]) -> Output {
+        let mut command = Command::new(DAPF);
+        command.args(args).arg("-c").arg(&self.config);
+        run_with_watchdog(&mut command)
+    }
+
+    fn check(&self) -> Output {
+        let mut command = Command::new(DAPF);
+        command.args(["config", "check"]).arg(&self.config);
+        run_with_watchdog(&mut command)
+    }
+
+    fn start(&self) -> Output {
+        let output = self.dapf(&["start"]);
+        assert!(
+            output.status.success(),
+            "dapf start failed: {}{}\n{}",
+            text(&output.stdout),
+            text(&output.stderr),
+            self.logs()
+        );
+        output
+    }
+
+    fn logs(&self) -> String {
+        let log_dir = self.dir.join("state/log");
+        let mut all = String::new();
+        for entry in std::fs::read_dir(log_dir).into_iter().flatten().flatten() {
+            let content = std::fs::read_to_string(entry.path()).unwrap_or_default();
+            let tail: Vec<&str> = content.lines().rev().take(15).collect();
+            all += &format!("--- {}\n", entry.path().display());
+            for line in tail.into_iter().rev() {
+                all += line;
+                all.push('\n');
+            }
+        }
+        all
+    }
+
+    fn supervisor_log(&self) -> String {
+        let dir = self.dir.join("state/log");
+        std::fs::read_dir(dir)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter(|e| {
+                let name = e.file_name().to_string_lossy().into_owned();
+                name.starts_with("supervisor.") && name.ends_with(".log")
+            })
+            .map(|e| std::fs::read_to_string(e.path()).unwrap_or_default())
+            .collect()
+    }
+
+    fn status(&self) -> Value {
+        let output = self.dapf(&["status", "--json"]);
+        assert!(
+            output.status.success(),
+            "dapf status failed: {}",
+            text(&output.stderr)
+        );
+        serde_json::from_slice(&output.stdout).expect("status JSON")
+    }
+
+    fn row(status: &Value, name: &str) -> Value {
+        status["processes"]
+            .as_array()
+            .expect("processes")
+            .iter()
+            .find(|p| p["name"] == name)
+            .cloned()
+            .unwrap_or_else(|| panic!("no row {name} in {status}"))
+    }
+
+    fn pid(status: &Value, name: &str) -> i32 {
+        Self::row(status, name)["pid"].as_i64().expect("pid") as i32
+    }
+
+    /// Polls `dapf status --json` until `done` holds.
+    fn wait_for(&self, what: &str, mut done: impl FnMut(&Value) -> bool) -> Value {
+        let start = Instant::now();
+        loop {
+            let status = self.status();
+            if done(&status) {
+                return status;
+            }
+            assert!(
+                start.elapsed() < WATCHDOG,
+                "timed out waiting for {what}: {status:#}\n{}",
+                self.logs()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    fn all_healthy(status: &Value) -> bool {
+        let rows = status["processes"].as_array().expect("processes");
+        rows.len() == NAMES.len() && rows.iter().all(|p| p["state"] == "healthy")
+    }
+
+    fn iceoryx2_files(&self) -> Vec<PathBuf> {
+        let mut dirs: Vec<PathBuf> = ["/dev/shm", "/tmp/iceoryx2", "/tmp/iceoryx2/services"]
+            .iter()
+            .map(PathBuf::from)
+            .collect();
+        // Node directories are named by node id; their files carry the prefix.
+        dirs.push(PathBuf::from("/tmp/iceoryx2/nodes"));
+        for entry in std::fs::read_dir("/tmp/iceoryx2/nodes")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            if entry.path().is_dir() {
+                dirs.push(entry.path());
+            }
+        }
+        let mut left = Vec::new();
+        for dir in dirs {
+            for entry in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+                if entry
+                    .file_name()
+                    .to_string_lossy()
+                    .starts_with(&self.prefix)
+                {
+                    left.push(entry.path());
+                }
+            }
+        }
+        left
+    }
+
+    fn assert_nothing_left(&self, pids: &[i32]) {
+        for &pid in pids {
+            assert!(
+                kill(Pid::from_raw(pid), None).is_err() || is_zombie(pid),
+                "process {pid} still runs"
+            );
+        }
+        let config = iceoryx2_config(&self.prefix).expect("iceoryx2 config");
+        let census = list_nodes(&config);
+        assert!(census.is_empty(), "iceoryx2 nodes left: {census:?}");
+        let files = self.iceoryx2_files();
+        assert!(files.is_empty(), "iceoryx2 files left: {files:?}");
+    }
+}
+
+fn is_zombie(pid: i32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| {
+            s.rsplit(')')
+                .next()
+                .unwrap_or("")
+                .trim_start()
+                .starts_with('Z')
+        })
+        .unwrap_or(true)
+}
+
+impl Drop for Instance {
+    fn drop(&mut self) {
+        // Clean up whatever a failed test left running.
+        let status_file = self.dir.join("state/status.json");
+        let pids: Vec<i32> = std::fs::read_to_string(&status_file)
+            .ok()
+            .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+            .map(|s| {
+                let mut pids: Vec<i32> = s["processes"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .filter_map(|p| p["pid"].as_i64().map(|p| p as i32))
+                    .collect();
+                pids.extend(s["supervisor"]["pid"].as_i64().map(|p| p as i32));
+                pids
+            })
+            .unwrap_or_default();
+        if !pids.is_empty() {
+            let _ = Command::new(DAPF)
+                .args(["stop", "-c"])
+                .arg(&self.config)
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .status();
+            for pid in pids {
+                let _ = killpg(Pid::from_raw(pid), Signal::SIGKILL);
+                let _ = kill(Pid::from_raw(pid), Signal::SIGKILL);
+            }
+            std::thread::sleep(Duration::from_millis(100));
+            if let Ok(config) = iceoryx2_config(&self.prefix) {
+                cleanup_dead_nodes(&config);
+                remove_instance_segment(&config);
+            }
+        }
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+fn config_line(config: &Path, needle: &str) -> usize {
+    let text = std::fs::read_to_string(config).expect("config");
+    text.lines()
+        .position(|l| l.contains(needle))
+        .expect("needle in config")
+        + 1
+}
+
+#[test]
+fn start_kill_each_process_restart_and_stop() {
+    let it = Instance::new("kill");
+    let begin = Instant::now();
+    it.start();
+    println!("start → all healthy: {:?}", begin.elapsed());
+    let status = it.status();
+    assert!(Instance::all_healthy(&status), "{status:#}");
+    assert_eq!(status["supervisor"]["phase"], "running");
+    // Rates are measured over at least 50 ms: wait for the first.
+    let status = it.wait_for("measured rates", |s| {
+        NAMES
+            .iter()
+            .all(|n| Instance::row(s, n)["rate_hz"].as_f64().unwrap_or(0.0) > 0.0)
+    });
+    for name in NAMES {
+        let row = Instance::row(&status, name);
+        assert!(row["rate_hz"].as_f64().unwrap_or(0.0) > 0.0, "{row}");
+        assert!(row["heartbeat_age_ms"].as_f64().is_some(), "{row}");
+        assert_eq!(row["restarts"], 0);
+    }
+
+    let mut all_pids = Vec::new();
+    for name in NAMES {
+        let before = it.status();
+        let old = Instance::pid(&before, name);
+        all_pids.push(old);
+        let killed_ns = monotonic_ns();
+        kill(Pid::from_raw(old), Signal::SIGKILL).expect("kill -9");
+        let after = it.wait_for(&format!("{name} restarted"), |s| {
+            let row = Instance::row(s, name);
+            row["state"] == "healthy"
+                && row["pid"].as_i64().is_some_and(|p| p as i32 != old)
+                && Instance::all_healthy(s)
+        });
+        let row = Instance::row(&after, name);
+        assert_eq!(row["restarts"], 1, "{row}");
+        // The driver's own error wins when its real-time set-up was refused (not root).
+        let error = row["last_error"].as_str().unwrap_or_default();
+        assert!(
+            error == "killed by SIGKILL" || (name == "driver" && error.contains("denied")),
+            "{row}"
+        );
+        let detected_ns = row["last_failure_mono_ns"].as_u64().expect("failure stamp");
+        let healthy_ns = row["healthy_since_mono_ns"]
+            .as_u64()
+            .expect("healthy stamp");
+        println!(
+            "{name}: kill -9 detected after {:.2} ms, healthy again after {:.1} ms",
+            (detected_ns - killed_ns) as f64 / 1e6,
+            (healthy_ns - killed_ns) as f64 / 1e6
+        );
+        for other in NAMES.iter().filter(|n| **n != name) {
+            assert_eq!(
+                Instance::pid(&after, other),
+                Instance::pid(&before, other),
+                "killing {name} restarted {other}"
+            );
+        }
+        let config = iceoryx2_config(&it.prefix).expect("iceoryx2 config");
+        let census = list_nodes(&config);
+        assert_eq!(
+            census.dead, 0,
+            "stale nodes after restarting {name}: {census:?}"
+        );
+        assert_eq!(census.alive.len(), NAMES.len() + 1, "{census:?}");
+        all_pids.push(Instance::pid(&after, name));
+    }
+    let supervisor = it.status()["supervisor"]["pid"].as_i64().expect("pid") as i32;
+
+    let output = it.dapf(&["stop"]);
+    assert!(output.status.success(), "{}", text(&output.stderr));
+    all_pids.push(supervisor);
+    it.assert_nothing_left(&all_pids);
+    // The driver stops first, then the rest in reverse dependency order.
+    let log = it.supervisor_log();
+    let order: Vec<usize> = ["driver: stopping", "apf: stopping", "camera: stopping"]
+        .iter()
+        .map(|line| {
+            log.find(line)
+                .unwrap_or_else(|| panic!("{line:?} in {log}"))
+        })
+        .collect();
+    assert!(order.is_sorted(), "stop order {order:?}: {log}");
+    let output = it.dapf(&["status"]);
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        text(&output.stderr).contains("no supervisor is running"),
+        "{}",
+        text(&output.stderr)
+    );
+}
+
+#[test]
+fn a_silent_process_is_detected_by_missed_heartbeats() {
+    let it = Instance::new("silent");
+    it.start();
+    let before = it.status();
+    let old = Instance::pid(&before, "apf");
+    let stopped_ns = monotonic_ns();
+    kill(Pid::from_raw(old), Signal::SIGSTOP).expect("SIGSTOP");
+    let after = it.wait_for("apf replaced", |s| {
+        let row = Instance::row(s, "apf");
+        row["state"] == "healthy" && row["pid"].as_i64().is_some_and(|p| p as i32 != old)
+    });
+    let row = Instance::row(&after, "apf");
+    assert!(
+        row["last_error"]
+            .as_str()
+            .is_some_and(|e| e.starts_with("missed heartbeats")),
+        "{row}"
+    );
+    println!(
+        "apf: heartbeat loss detected after {:.1} ms (timeout 300 ms)",
+        (row["last_failure_mono_ns"].as_u64().expect("stamp") - stopped_ns) as f64 / 1e6
+    );
+    assert!(it.dapf(&["stop"]).status.success());
+    it.assert_nothing_left(&[old]);
+}
+
+#[test]
+fn a_second_start_does_not_start_a_second_supervisor() {
+    let it = Instance::new("twice");
+    let output = it.dapf(&["status"]);
+    assert_eq!(output.status.code(), Some(1), "no supervisor yet");
+    assert!(text(&output.stderr).contains("no supervisor is running"));
+    it.start();
+    let first = it.status();
+    let output = it.dapf(&["start"]);
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        text(&output.stderr).contains("already running"),
+        "{}",
+        text(&output.stderr)
+    );
+    // Even a daemon started behind the CLI's back refuses to run.
+    let mut command = Command::new(DAPF);
+    command.arg("supervise").arg("-c").arg(&it.config);
+    let output = run_with_watchdog(&mut command);
+    assert_eq!(output.status.code(), Some(3), "{}", text(&output.stderr));
+    let second = it.status();
+    assert_eq!(first["supervisor"]["pid"], second["supervisor"]["pid"]);
+    for name in NAMES {
+        assert_eq!(Instance::pid(&first, name), Instance::pid(&second, name));
+    }
+    assert!(it.dapf(&["stop"]).status.success());
+    it.assert_nothing_left(&[]);
+}
+
+#[test]
+fn a_live_key_changes_behaviour_without_a_restart() {
+    let it = Instance::new("live");
+    it.start();
+    let before = it.wait_for("gain 1 applied", |s| {
+        Instance::row(s, "camera")["probe"].as_f64() == Some(1.0)
+    });
+    it.write_config(&it.template().replace("gain = 1.0", "gain = 2.5"));
+    let output = it.dapf(&["reload"]);
+    assert!(output.status.success(), "{}", text(&output.stderr));
+    let after = it.wait_for("gain 2.5 applied", |s| {
+        Instance::row(s, "camera")["probe"].as_f64() == Some(2.5)
+    });
+    let camera = Instance::row(&after, "camera");
+    assert_eq!(camera["config_generation"], 2, "{camera}");
+    assert_eq!(after["supervisor"]["config_generation"], 2);
+    for name in NAMES {
+        assert_eq!(
+            Instance::pid(&after, name),
+            Instance::pid(&before, name),
+            "{name} restarted"
+        );
+        assert_eq!(Instance::row(&after, name)["restarts"], 0);
+    }
+    assert!(it.dapf(&["stop"]).status.success());
+    it.assert_nothing_left(&[]);
+}
+
+#[test]
+fn a_structural_key_restarts_exactly_one_process() {
+    let it = Instance::new("structural");
+    it.start();
+    let before = it.status();
+    it.write_config(&it.template().replace("rate_hz = 200.0", "rate_hz = 100.0"));
+    let output = it.dapf(&["reload"]);
+    assert!(output.status.success(), "{}", text(&output.stderr));
+    let old_apf = Instance::pid(&before, "apf");
+    let after = it.wait_for("apf restarted", |s| {
+        Instance::pid(s, "apf") != old_apf && Instance::all_healthy(s)
+    });
+    for name in ["camera", "driver"] {
+        assert_eq!(
+            Instance::pid(&after, name),
+            Instance::pid(&before, name),
+            "{name} restarted"
+        );
+    }
+    // The new apf runs at the new rate (its measured rate converges to 100 Hz).
+    it.wait_for("apf at 100 Hz", |s| {
+        Instance::row(s, "apf")["rate_hz"]
+            .as_f64()
+            .is_some_and(|r| (80.0..120.0).contains(&r))
+    });
+    assert!(it.dapf(&["stop"]).status.success());
+    it.assert_nothing_left(&[old_apf]);
+}
+
+#[test]
+fn a_broken_config_is_rejected_with_its_line_and_the_old_one_keeps_running() {
+    let it = Instance::new("broken");
+    it.start();
+    let before = it.status();
+    let good = it.template();
+    let broken = good.replacen(
+        "live = [\"camera.gain\"]",
+        "live = [\"camera.gain\"]\nrestart = \"sometimes\"",
+        1,
+    );
+    it.write_config(&broken.replace("gain = 1.0", "gain = 9.0"));
+    let line = config_line(&it.config, "restart = \"sometimes\"");
+    let expected = format!(
+        "{}:{line}: processes.camera.restart: unknown variant \"sometimes\", expected one of never, on-failure, always",
+        it.config.display()
+    );
+
+    let output = it.dapf(&["reload"]);
+    assert!(!output.status.success());
+    assert!(
+        text(&output.stderr).contains(&expected),
+        "expected {expected:?} in {}",
+        text(&output.stderr)
+    );
+    let output = it.check();
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        text(&output.stderr).contains(&expected),
+        "{}",
+        text(&output.stderr)
+    );
+
+    // The watcher saw the file too and rejected it: nothing changed.
+    let after = it.wait_for("watcher reload rejected", |s| {
+        s["supervisor"]["last_reload"]
+            .as_str()
+            .is_some_and(|m| m.starts_with("rejected"))
+    });
+    let message = after["supervisor"]["last_reload"]
+        .as_str()
+        .unwrap_or_default();
+    assert!(message.contains(&format!(":{line}: ")), "{message}");
+    std::thread::sleep(Duration::from_millis(300));
+    let after = it.status();
+    assert!(Instance::all_healthy(&after), "{after:#}");
+    assert_eq!(after["supervisor"]["config_generation"], 1);
+    for name in NAMES {
+        assert_eq!(Instance::pid(&after, name), Instance::pid(&before, name));
+    }
+    assert_eq!(Instance::row(&after, "camera")["probe"].as_f64(), Some(1.0));
+
+    // The fixed file is accepted.
+    it.write_config(&good);
+    let output = it.check();
+    assert!(output.status.success(), "{}", text(&output.stderr));
+    assert!(it.dapf(&["stop"]).status.success());
+    it.assert_nothing_left(&[]);
+}
+
+#[test]
+fn a_start_up_failure_is_reported_with_its_reason_and_leaves_nothing() {
+    let it = Instance::new("startfail");
+    it.write_config(&it.template().replace(
+        "[processes.driver]\nbinary = \"dapf-teststage\"",
+        "[processes.driver]\nbinary = \"/bin/false\"",
+    ));
+    let output = it.dapf(&["start"]);
+    assert_eq!(output.status.code(), Some(1));
+    let stderr = text(&output.stderr);
+    assert!(
+        stderr.contains("start-up failed: driver: exited with status 1"),
+        "{stderr}"
+    );
+    let start = Instant::now();
+    while it.dapf(&["status"]).status.success() {
+        assert!(
+            start.elapsed() < WATCHDOG,
+            "the failed supervisor keeps running"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    it.assert_nothing_left(&[]);
+}
+
+#[test]
+fn the_processes_stop_when_the_supervisor_dies_and_a_new_start_cleans_up() {
+    let it = Instance::new("orphans");
+    it.start();
+    let status = it.status();
+    let supervisor = status["supervisor"]["pid"].as_i64().expect("pid") as i32;
+    let pids: Vec<i32> = NAMES.iter().map(|n| Instance::pid(&status, n)).collect();
+    kill(Pid::from_raw(supervisor), Signal::SIGKILL).expect("kill -9 supervisor");
+    let start = Instant::now();
+    while pids
+        .iter()
+        .any(|&p| kill(Pid::from_raw(p), None).is_ok() && !is_zombie(p))
+    {
+        assert!(
+            start.elapsed() < WATCHDOG,
+            "stages outlive their supervisor"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // The dead supervisor's node is stale; `dapf start` removes it and starts afresh.
+    it.start();
+    let config = iceoryx2_config(&it.prefix).expect("iceoryx2 config");
+    let census = list_nodes(&config);
+    assert_eq!(census.dead, 0, "{census:?}");
+    assert!(it.dapf(&["stop"]).status.success());
+    it.assert_nothing_left(&pids);
+    let output = it.dapf(&["stop"]);
+    assert_eq!(output.status.code(), Some(1));
+    assert!(text(&output.stderr).contains("no supervisor is running"));
+}
+
+#[test]
+fn a_crashing_process_is_restarted_with_back_off_until_its_limit() {
+    let it = Instance::new("crashloop");
+    it.start();
+    // apf now crashes 50 cycles (0.25 s) after each start: two restarts, then failed.
+    let crashing = it
+        .template()
+        .replace("rate_hz = 200.0", "rate_hz = 200.0\nexit_after_cycles = 50")
+        .replace(
+            "depends_on = [\"camera\"]\nsections = [\"apf\"]\nbackoff_initial_ms = 10",
+            "depends_on = [\"camera\"]\nsections = [\"apf\"]\nbackoff_initial_ms = 50\nmax_restarts = 2",
+        );
+    it.write_config(&crashing);
+    let output = it.dapf(&["reload"]);
+    assert!(output.status.success(), "{}", text(&output.stderr));
+    let status = it.wait_for("apf failed", |s| {
+        Instance::row(s, "apf")["state"] == "failed"
+    });
+    let apf = Instance::row(&status, "apf");
+    assert_eq!(apf["restarts"], 2, "{apf}");
+    assert!(
+        apf["last_error"]
+            .as_str()
+            .is_some_and(|e| e.contains("exited with status 1") && e.contains("giving up")),
+        "{apf}"
+    );
+    assert_eq!(apf["pid"], Value::Null);
+    for name in ["camera", "driver"] {
+        assert_eq!(Instance::row(&status, name)["state"], "healthy");
+    }
+    let config = iceoryx2_config(&it.prefix).expect("iceoryx2 config");
+    assert_eq!(list_nodes(&config).dead, 0, "crashed nodes were cleaned up");
+    assert!(it.dapf(&["stop"]).status.success());
+    it.assert_nothing_left(&[]);
+}
+
+#[test]
+fn foreground_start_and_logs() {
+    let it = Instance::new("foreground");
+    let mut child = Command::new(DAPF)
+        .args(["start", "--foreground", "-c"])
+        .arg(&it.config)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("dapf start --foreground");
+    let start = Instant::now();
+    let running = loop {
+        let output = it.dapf(&["status", "--json"]);
+        if output.status.success() {
+            let status: Value = serde_json::from_slice(&output.stdout).expect("status JSON");
+            if status["supervisor"]["phase"] == "running" {
+                break status;
+            }
+        }
+        if start.elapsed() > WATCHDOG || child.try_wait().expect("try_wait").is_some() {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("foreground supervisor did not come up\n{}", it.logs());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert_eq!(
+        running["supervisor"]["pid"].as_i64(),
+        Some(i64::from(child.id()))
+    );
+    let output = it.dapf(&["logs", "camera"]);
+    assert!(output.status.success(), "{}", text(&output.stderr));
+    assert!(
+        text(&output.stdout).contains("camera starting"),
+        "{}",
+        text(&output.stdout)
+    );
+    let output = it.dapf(&["logs"]);
+    assert!(
+        text(&output.stdout).contains("all 3 processes healthy"),
+        "{}",
+        text(&output.stdout)
+    );
+    assert!(it.dapf(&["stop"]).status.success());
+    let start = Instant::now();
+    let exit = loop {
+        if let Some(exit) = child.try_wait().expect("try_wait") {
+            break exit;
+        }
+        if start.elapsed() > WATCHDOG {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("foreground supervisor did not exit");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert!(exit.success(), "{exit}");
+    it.assert_nothing_left(&[]);
+}

@@ -41,8 +41,9 @@ backoff_initial_ms = 10
 
 [processes.apf]
 binary = "dapf-teststage"
+args = ["apf_stage"]
 depends_on = ["camera"]
-sections = ["apf"]
+sections = ["apf_stage"]
 backoff_initial_ms = 10
 
 [processes.driver]
@@ -59,7 +60,7 @@ mlock = true
 rate_hz = 30.0
 gain = 1.0
 
-[apf]
+[apf_stage]
 rate_hz = 200.0
 
 [driver]
@@ -663,9 +664,13 @@ fn a_crashing_process_is_restarted_with_back_off_until_its_limit() {
         .template()
         .replace("rate_hz = 200.0", "rate_hz = 200.0\nexit_after_cycles = 50")
         .replace(
-            "depends_on = [\"camera\"]\nsections = [\"apf\"]\nbackoff_initial_ms = 10",
-            "depends_on = [\"camera\"]\nsections = [\"apf\"]\nbackoff_initial_ms = 50\nmax_restarts = 2",
+            "depends_on = [\"camera\"]\nsections = [\"apf_stage\"]\nbackoff_initial_ms = 10",
+            "depends_on = [\"camera\"]\nsections = [\"apf_stage\"]\nbackoff_initial_ms = 50\nmax_restarts = 2",
         );
+    assert!(
+        crashing.contains("max_restarts = 2"),
+        "the template changed: the edit did not apply"
+    );
     it.write_config(&crashing);
     let output = it.dapf(&["reload"]);
     assert!(output.status.success(), "{}", text(&output.stderr));

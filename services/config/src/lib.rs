@@ -54,9 +54,9 @@ pub struct Config {
     /// `[processes.<name>]`, by name.
     #[serde(default)]
     pub processes: BTreeMap<String, ProcessSpec>,
-    // The place for typed stage sections: once `apf::ApfSection` is final, add
-    // `pub apf: Option<apf::ApfSection>` here (and drop "apf" from `sections`).
     /// Every other top-level table: stage sections, parsed by the stages themselves.
+    /// `[apf]` is one of them and is also checked against [`apf::ApfSection`] (see
+    /// [`Config::apf`]), so `dapf config check` and `dapf reload` reject a bad APF value.
     #[serde(flatten)]
     pub sections: BTreeMap<String, Table>,
 }
@@ -357,7 +357,32 @@ impl Config {
                 ),
             ));
         }
+        if let Some(table) = self.sections.get("apf") {
+            self.apf_from(table)?;
+        }
         Ok(())
+    }
+
+    /// The typed `[apf]` section (defaults for every key it leaves out), validated for a
+    /// 6-joint arm; `None` when the file has no `[apf]`.
+    pub fn apf(&self) -> Option<apf::ApfSection> {
+        // validate() already parsed it once, so this cannot fail on a loaded Config.
+        self.sections.get("apf").and_then(|t| self.apf_from(t).ok())
+    }
+
+    fn apf_from(&self, table: &Table) -> Result<apf::ApfSection, (String, String)> {
+        let section: apf::ApfSection = Value::Table(table.clone())
+            .try_into()
+            .map_err(|e: toml::de::Error| ("apf".to_string(), e.message().to_string()))?;
+        section.validate(6).map_err(|e| {
+            // "singularity.lower/upper" names two keys: point at the first one.
+            let first = e.key.split('/').next().unwrap_or(&e.key).to_string();
+            (
+                format!("apf.{first}"),
+                format!("{} = {}: {}", e.key, e.value, e.allowed),
+            )
+        })?;
+        Ok(section)
     }
 
     /// Process names in dependency order (each after everything it depends on); on a
@@ -590,6 +615,48 @@ fn line_of_key(text: &str, table: &DeTable<'_>, dotted: &str) -> Option<usize> {
         }
     }
     line
+}
+
+#[cfg(test)]
+mod apf_section_tests {
+    use super::*;
+
+    const PROCS: &str = "[processes.apf]\nbinary = \"dapf-teststage\"\nsections = [\"apf\"]\nlive = [\"apf.rho_m\"]\n";
+
+    #[test]
+    fn apf_section_is_typed_and_validated_with_its_line() {
+        let ok = format!("{PROCS}[apf]\ncontroller = \"dls\"\nrho_m = 0.5\n");
+        let c = Config::parse(&ok, "c.toml").unwrap();
+        let a = c.apf().unwrap();
+        assert_eq!(
+            (a.controller, a.rho_m, a.alpha),
+            (apf::ControllerKind::Dls, 0.5, 6.0)
+        );
+        let bad = format!("{PROCS}[apf]\ncontroller = \"dls\"\nrho_m = -0.5\n");
+        let e = Config::parse(&bad, "c.toml").unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "c.toml:7: apf.rho_m: rho_m = -0.5: must be finite and > 0"
+        );
+        let unknown = format!("{PROCS}[apf]\nrho = 0.5\n");
+        let e = Config::parse(&unknown, "c.toml").unwrap_err().to_string();
+        assert!(e.starts_with("c.toml:5: apf: unknown field `rho`"), "{e}");
+        let nested = format!("{PROCS}[apf.singularity]\nlower = 0.99\nupper = 0.9\n");
+        let e = Config::parse(&nested, "c.toml").unwrap_err().to_string();
+        assert!(e.starts_with("c.toml:6: apf.singularity.lower: "), "{e}");
+        assert!(Config::parse(
+            PROCS
+                .replace(
+                    "sections = [\"apf\"]\nlive = [\"apf.rho_m\"]\n",
+                    "sections = []\n"
+                )
+                .as_str(),
+            "c.toml"
+        )
+        .unwrap()
+        .apf()
+        .is_none());
+    }
 }
 
 #[cfg(test)]

@@ -32,5 +32,6 @@ done
 echo "== the supervisor: start every process of config/default.toml, show them, stop them"
 "$dapf" config check config/default.toml
 "$dapf" start
+sleep 2   # let every process report a measured rate
 "$dapf" status
 "$dapf" stop

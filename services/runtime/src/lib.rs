@@ -75,7 +75,7 @@ pub use iox::{
     NodeCensus,
 };
 pub use logging::{init_logging, LogGuard, LOG_SUFFIX};
-pub use reader::{LatestReader, ReaderCreateError};
+pub use reader::{LatestFrameReader, LatestReader, ReaderCreateError};
 pub use rt::{apply_rt, RtReport, RtRequest};
 pub use signals::{install_signal_handlers, request_shutdown, shutdown_requested, take_hangup};
 pub use stats::{CycleReport, CycleStats};
@@ -428,6 +428,15 @@ impl Runtime {
     /// A validating latest-sample reader of the message service `service`.
     pub fn reader<T: Message>(&self, service: &str) -> Result<LatestReader<T>, RuntimeInitError> {
         Ok(LatestReader::new(&self.node, service)?)
+    }
+
+    /// A validating latest-frame reader of the frame service `service` (depth `u16` or
+    /// BGR8 `u8` pixels).
+    pub fn frame_reader<P: services::FramePixel>(
+        &self,
+        service: &str,
+    ) -> Result<LatestFrameReader<P>, RuntimeInitError> {
+        Ok(LatestFrameReader::new(&self.node, service)?)
     }
 
     /// The heartbeat as it will be sent next.

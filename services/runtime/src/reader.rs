@@ -1,9 +1,13 @@
 //! Latest-sample readers that validate what they read.
 
-use dapf_ipc_types::services::{open_service, Message, ServiceOpenError};
+use dapf_ipc_types::services::{
+    open_frame_service, open_service, FramePixel, Message, ServiceOpenError,
+};
+use dapf_ipc_types::{validate_color_frame, validate_depth_frame, FrameEncoding, FrameHeader};
 use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
 
 /// Failure to create a [`LatestReader`].
 #[non_exhaustive]
@@ -76,6 +80,78 @@ impl<T: Message> LatestReader<T> {
     }
 
     /// Samples rejected by validation.
+    #[must_use]
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+}
+
+/// A frame subscriber (`[P]` payload, [`FrameHeader`] user header) that always holds the
+/// newest valid frame, zero-copy, and never blocks. Frames that fail
+/// [`validate_depth_frame`] / [`validate_color_frame`] are dropped and counted.
+///
+/// It keeps one sample borrowed while it waits for the next, so the service's
+/// `subscriber_max_borrowed_samples` must be at least 2 (`FRAME_LIMITS` has 2).
+pub struct LatestFrameReader<P: FramePixel> {
+    subscriber: Subscriber<ipc::Service, [P], FrameHeader>,
+    latest: Option<Sample<ipc::Service, [P], FrameHeader>>,
+    rejected: u64,
+}
+
+impl<P: FramePixel> core::fmt::Debug for LatestFrameReader<P> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("LatestFrameReader")
+            .field(
+                "latest",
+                &self.latest.as_ref().map(|s| s.user_header().header),
+            )
+            .field("rejected", &self.rejected)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<P: FramePixel> LatestFrameReader<P> {
+    /// Subscribes to the frame service `name` (opened with `FRAME_LIMITS`).
+    pub fn new(node: &Node<ipc::Service>, name: &str) -> Result<Self, ReaderCreateError> {
+        let service = open_frame_service::<ipc::Service, P>(node, name)?;
+        let subscriber = service.subscriber_builder().create()?;
+        let _ = subscriber.update_connections();
+        Ok(Self {
+            subscriber,
+            latest: None,
+            rejected: 0,
+        })
+    }
+
+    /// Takes every pending frame and keeps the newest valid one; `true` when a new one
+    /// arrived since the last call.
+    pub fn poll(&mut self) -> bool {
+        let mut fresh = false;
+        while let Ok(Some(sample)) = self.subscriber.receive() {
+            let header = sample.user_header();
+            let valid = match P::ENCODING {
+                FrameEncoding::Depth16 => validate_depth_frame(header, sample.payload().len()),
+                FrameEncoding::Bgr8 => validate_color_frame(header, sample.payload().len()),
+            };
+            if valid.is_ok() {
+                // Replacing the held sample returns the older one to the publisher.
+                self.latest = Some(sample);
+                fresh = true;
+            } else {
+                self.rejected += 1;
+            }
+        }
+        fresh
+    }
+
+    /// The newest valid frame seen so far (after [`LatestFrameReader::poll`]): its header
+    /// and its pixels, straight from shared memory.
+    #[must_use]
+    pub fn latest(&self) -> Option<(&FrameHeader, &[P])> {
+        self.latest.as_ref().map(|s| (s.user_header(), s.payload()))
+    }
+
+    /// Frames rejected by validation.
     #[must_use]
     pub fn rejected(&self) -> u64 {
         self.rejected

@@ -154,6 +154,7 @@ pub fn run(args: ApfArgs) -> Result<ExitCode> {
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut controllers: HashMap<String, ApfController> = HashMap::new();
     let mut result = ApfOutput::default();
+    let mut space: Option<DepthSpace> = None;
     for (n, line) in std::io::stdin().lock().lines().enumerate() {
         let line = line.context("reading stdin")?;
         if line.trim().is_empty() {
@@ -190,13 +191,17 @@ pub fn run(args: ApfArgs) -> Result<ExitCode> {
             );
         }
         let controller = controllers.get_mut(&scene.robot).expect("inserted above");
-        let mut space = DepthSpace::new(image.width(), image.height())?;
+        // One preprocessed depth space per image size, reused from line to line.
+        let space = match &mut space {
+            Some(s) if (s.width(), s.height()) == (image.width(), image.height()) => s,
+            slot => slot.insert(DepthSpace::new(image.width(), image.height())?),
+        };
         space.update(&camera, &image)?;
         let reference = ReferenceScan {
             camera: &camera,
             image: &image,
         };
-        let field: &dyn DistanceField = if eval.reference { &reference } else { &space };
+        let field: &dyn DistanceField = if eval.reference { &reference } else { &*space };
         let input = ApfInput {
             t_ns: scene.t_ns.unwrap_or(n as u64 * 2_000_000),
             q: &scene.q,

@@ -6,14 +6,11 @@ use dapf_depth_space::{
 };
 use dapf_kinematics::{
     control_point_jacobian, forward_kinematics_unchecked, tcp_jacobian, ControlPoint,
-    DecoupledModel, Model, Wdls, WdlsParams, Workspace,
+    DecoupledModel, Model, Wdls, WdlsParams, Workspace, FACTOR_JOINTS,
 };
 use nalgebra::{Matrix3, Matrix3xX, Matrix6, Matrix6xX, Vector3, Vector6};
 
 use crate::equations::{obstacle_risk, repulsion_magnitude, singularity_risk};
-
-/// Joints with a singular factor: q2 (h), q3 (f), q5 (g) (eq. 7.15).
-const FACTOR_JOINTS: [usize; 3] = [1, 2, 4];
 
 /// `CpReport::link` of the TCP control point.
 pub const TCP_LINK: usize = usize::MAX;

@@ -24,6 +24,10 @@ use nalgebra::{Matrix3, Matrix6, Vector3};
 use crate::fk::{forward_kinematics_unchecked, rotate_joint};
 use crate::{Frame, Model, Workspace};
 
+/// 0-based joints that carry a singular factor, in the order h(q2, q3), f(q3), g(q5)
+/// (eq. 7.15): the only joints with a non-zero singularity distance.
+pub const FACTOR_JOINTS: [usize; 3] = [1, 2, 4];
+
 /// Geometric tolerance for the structure checks (m for distances, unitless for angles).
 const STRUCTURE_TOL: f64 = 1e-6;
 
@@ -383,7 +387,8 @@ impl DecoupledModel {
         } else {
             (0.0, 0.0)
         };
-        for (j, r, dr) in [(1, rh, drh), (2, f, df), (4, g, dg)] {
+        let [jh, jf, jg] = FACTOR_JOINTS;
+        for (j, r, dr) in [(jh, rh, drh), (jf, f, df), (jg, g, dg)] {
             let (d, gr) = singularity_distance(r, dr);
             d_sing[j] = d;
             grad[j] = gr;

@@ -36,7 +36,7 @@ mod study;
 mod urdf;
 
 pub use decoupled::{
-    DecoupleError, DecoupledDet, DecoupledModel, IkError, IkSolutions, Singularity,
+    DecoupleError, DecoupledDet, DecoupledModel, IkError, IkSolutions, Singularity, FACTOR_JOINTS,
 };
 pub use dls::{Wdls, WdlsParams, WdlsReport};
 pub use fk::{

@@ -12,7 +12,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::fk::{forward_kinematics_unchecked, tcp_jacobian};
-use crate::{DecoupledModel, Model, Singularity, Workspace};
+use crate::{DecoupledModel, Model, Singularity, Workspace, FACTOR_JOINTS};
 
 /// What to sample.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -85,10 +85,11 @@ enum Set {
 
 impl Set {
     fn joint(self) -> usize {
+        let [h, f, g] = FACTOR_JOINTS;
         match self {
-            Set::F => 2,
-            Set::G => 4,
-            Set::H => 1,
+            Set::F => f,
+            Set::G => g,
+            Set::H => h,
         }
     }
 

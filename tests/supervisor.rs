@@ -633,8 +633,12 @@ fn the_processes_stop_when_the_supervisor_dies_and_a_new_start_cleans_up() {
     let pids: Vec<i32> = NAMES.iter().map(|n| Instance::pid(&status, n)).collect();
     kill(Pid::from_raw(supervisor), Signal::SIGKILL).expect("kill -9 supervisor");
     let start = Instant::now();
+    // Wait for the supervisor too, not only its stages: a stage's parent-death signal fires
+    // when the thread that spawned it exits, which can be before the supervisor's last
+    // thread has released the instance lock.
     while pids
         .iter()
+        .chain(std::iter::once(&supervisor))
         .any(|&p| kill(Pid::from_raw(p), None).is_ok() && !is_zombie(p))
     {
         assert!(

@@ -1,7 +1,8 @@
 # Sourced by the set-up scripts: installs the Debian packages the build needs, once.
-# (clang/libclang for bindgen-based -sys crates; pkg-config for native libraries.)
+# (clang/libclang for bindgen-based -sys crates; pkg-config for native libraries;
+# libopencv-dev for the segmentation stage.)
 need=()
-for p in clang libclang-dev pkg-config; do
+for p in clang libclang-dev pkg-config libopencv-dev; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || need+=("$p")
 done
 if [ ${#need[@]} -gt 0 ]; then

@@ -112,13 +112,14 @@ impl ServiceLimits {
 }
 
 /// `robot/joint_state`: the driver writes; camera, segmentation, APF, supervisor and tools
-/// read.
+/// read. Stages read the latest sample (a buffer of 1); a recorder may ask for a buffer of
+/// up to 64 samples (128 ms at 500 Hz) to see every cycle.
 pub const JOINT_STATE_LIMITS: ServiceLimits = ServiceLimits {
     max_publishers: 2,
     max_subscribers: 8,
     max_nodes: 16,
     history_size: 1,
-    subscriber_max_buffer_size: 1,
+    subscriber_max_buffer_size: 64,
     subscriber_max_borrowed_samples: 2,
     publisher_max_loaned_samples: 1,
 };
@@ -436,7 +437,9 @@ mod tests {
 
     #[test]
     fn message_publishers_preallocate_what_their_readers_need() {
-        assert_eq!(JOINT_STATE_LIMITS.preallocated_samples(), 26);
+        // 8 readers × (64 buffered + 2 borrowed) + history + loan: about 100 kB.
+        assert_eq!(JOINT_STATE_LIMITS.preallocated_samples(), 530);
+        assert!(JOINT_STATE_LIMITS.preallocated_samples() * size_of::<JointState>() < 200_000);
         assert_eq!(APF_COMMAND_LIMITS.preallocated_samples(), 14);
         assert_eq!(LIVE_CONFIG_LIMITS.preallocated_samples(), 34);
         assert_eq!(HEALTH_LIMITS.preallocated_samples(), 10);
@@ -444,8 +447,10 @@ mod tests {
 
     #[test]
     fn every_service_keeps_only_the_latest_sample() {
+        // Except that a joint-state recorder may buffer 64 (stage readers take 1).
+        assert_eq!(JOINT_STATE_LIMITS.subscriber_max_buffer_size, 64);
+        assert_eq!(JOINT_STATE_LIMITS.history_size, 1);
         for limits in [
-            JOINT_STATE_LIMITS,
             APF_COMMAND_LIMITS,
             FRAME_LIMITS,
             LIVE_CONFIG_LIMITS,

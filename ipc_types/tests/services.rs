@@ -113,11 +113,15 @@ fn a_service_cannot_be_opened_with_another_type() {
 }
 
 #[test]
-fn subscribers_get_only_the_latest_sample() {
+fn subscribers_of_one_sample_get_only_the_latest() {
     let node = node();
     let service =
         open_joint_state_service(&node, &unique(services::ROBOT_JOINT_STATE)).expect("service");
-    let subscriber = service.subscriber_builder().create().expect("subscriber");
+    let subscriber = service
+        .subscriber_builder()
+        .buffer_size(1)
+        .create()
+        .expect("subscriber");
     let publisher = create_publisher(&service).expect("publisher");
     for seq in 1..=3 {
         publisher.send_copy(joint_state(seq)).expect("send");

@@ -287,7 +287,14 @@ impl ApfController {
                     rho_m: params.rho_m,
                     mean: is_tcp,
                 });
-                let f = obstacle_risk(d.d_min_m, params.rho_m, params.alpha);
+                // eq. 5.6; below the stop distance the risk is 1 (a departure from the
+                // thesis: the limits then block every joint motion towards the obstacle
+                // instead of letting it creep at (1 − f)·q̇max).
+                let f = if d.d_min_m <= params.stop_distance_m {
+                    1.0
+                } else {
+                    obstacle_risk(d.d_min_m, params.rho_m, params.alpha)
+                };
                 report.d_min = d.d_min_m;
                 report.f_obs = f;
                 let norm = d.nearest.norm();

@@ -19,12 +19,16 @@
 //! | DLS-APF mapping `q̇ = J†_wDLS·[v; 0]` | 5.9, 5.13–5.15 |
 //! | singularity distance, risk, repulsion, activation, `q̇ = J⁻¹·[v_obs + v_sing; 0]` | 6.4–6.13 |
 //!
+//! [`ApfStage`] wraps the controller with the latest obstacle frame and its freshness: what
+//! the apf process and the scenario runner drive.
+//!
 //! Distances come from any [`DistanceField`]: the fast preprocessed
 //! [`DepthSpace`](dapf_depth_space::DepthSpace) or the plain full-ROI reference scan
 //! ([`ReferenceScan`]); both give the same distances.
 
 mod controller;
 mod equations;
+mod stage;
 
 pub use controller::{
     ApfBuildError, ApfController, ApfInput, ApfOutput, ApfStepError, CpReport, DistanceField,
@@ -35,3 +39,4 @@ pub use dapf_config::apf::{
     SingularitySection, MAX_CONTROL_POINTS,
 };
 pub use equations::{obstacle_risk, repulsion_magnitude, singularity_risk};
+pub use stage::{ApfStage, ApfStageBuildError, FrameStamp, StageStep};

@@ -227,6 +227,42 @@ fn limits_follow_eq_5_8_per_direction() {
 }
 
 #[test]
+fn inside_the_stop_distance_no_joint_may_approach() {
+    // The same obstacle 0.15 m above the elbow, now inside a 0.2 m stop distance: the
+    // elbow's risk is 1, so the approaching direction of joint 2 is blocked entirely while
+    // the other direction stays open; at 0.1 m the thesis's risk (eq. 5.6) holds again.
+    let m = builtin("ur10e").unwrap();
+    let mut ws = Workspace::new(&m);
+    forward_kinematics(&m, &mut ws, &Q).unwrap();
+    let elbow = ws.axis_point(2);
+    let field = SphereField {
+        center: elbow + Vector3::new(0.0, 0.0, 0.2),
+        radius: 0.05,
+    };
+    let mut c = controller();
+    for (stop, blocked) in [(0.2, true), (0.1, false)] {
+        let p = ApfSection {
+            controller: ControllerKind::Dls,
+            stop_distance_m: stop,
+            ..Default::default()
+        };
+        let out = step(&mut c, &p, &Q, Some(&field));
+        let (hi, lo) = (out.q_dot_max[1], -out.q_dot_min[1]);
+        assert_eq!(hi.min(lo) == 0.0, blocked, "stop {stop}: {lo}, {hi}");
+        assert!(hi.max(lo) > 0.0, "stop {stop}: retreat stays open");
+    }
+    let bad = ApfSection {
+        stop_distance_m: 0.5,
+        ..Default::default()
+    };
+    assert!(bad
+        .validate(6)
+        .unwrap_err()
+        .to_string()
+        .contains("stop_distance_m"));
+}
+
+#[test]
 fn dls_maps_with_the_tcp_jacobian() {
     let p = ApfSection {
         controller: ControllerKind::Dls,

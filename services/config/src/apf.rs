@@ -107,12 +107,21 @@ impl Default for DlsSection {
 pub struct ApfSection {
     /// Which controller runs.
     pub controller: ControllerKind,
+    /// Rate of the apf process, Hz (structural: a change restarts the process).
+    pub rate_hz: f64,
+    /// An obstacle frame whose camera stamp is older than this, ms, no longer counts: the
+    /// scene is unknown and the speed limits shrink (DESIGN.md "Safety behaviour").
+    pub frame_timeout_ms: f64,
     /// ρ, m: distances above it are ignored; the risk sigmoid's reference distance (eq. 5.6).
     pub rho_m: f64,
     /// α: steepness of the obstacle risk and repulsion sigmoids (eq. 5.6, 5.11).
     pub alpha: f64,
     /// v_max, m/s: largest repulsive TCP speed (eq. 5.11).
     pub v_max_m_s: f64,
+    /// Protective stop distance, m: a control point this close to an obstacle has risk 1,
+    /// so no joint may move it closer (not in the thesis, whose risk never reaches 1 and
+    /// lets the arm creep on; 0 = the thesis's behaviour). Must be below `rho_m`.
+    pub stop_distance_m: f64,
     /// Add Flacco's pivoting term (footnote 16 of ch. 5) to the repulsion.
     pub pivoting: bool,
     /// Gain of the pivoting term, s (multiplies the turn rate of the repulsion direction).
@@ -134,9 +143,12 @@ impl Default for ApfSection {
     fn default() -> Self {
         Self {
             controller: ControllerKind::Dapf,
+            rate_hz: 500.0,
+            frame_timeout_ms: 150.0,
             rho_m: 0.4,
             alpha: 6.0,
             v_max_m_s: 0.6,
+            stop_distance_m: 0.0,
             pivoting: false,
             pivot_gain_s: 0.1,
             safe_speed_rad_s: Vec::new(),
@@ -182,9 +194,25 @@ impl ApfSection {
                 Err(err(key, v.to_string(), "must be finite and >= 0"))
             }
         };
+        if !(self.rate_hz.is_finite() && (1.0..=2000.0).contains(&self.rate_hz)) {
+            return Err(err(
+                "rate_hz",
+                self.rate_hz.to_string(),
+                "must lie in [1, 2000]",
+            ));
+        }
+        positive("frame_timeout_ms", self.frame_timeout_ms)?;
         positive("rho_m", self.rho_m)?;
         positive("alpha", self.alpha)?;
         non_negative("v_max_m_s", self.v_max_m_s)?;
+        non_negative("stop_distance_m", self.stop_distance_m)?;
+        if self.stop_distance_m >= self.rho_m {
+            return Err(err(
+                "stop_distance_m",
+                self.stop_distance_m.to_string(),
+                "must be below rho_m",
+            ));
+        }
         non_negative("pivot_gain_s", self.pivot_gain_s)?;
         let s = self.scene_unknown_speed_scale;
         if !(0.0..=1.0).contains(&s) {

@@ -30,6 +30,7 @@
 #![warn(missing_docs)]
 
 pub mod apf;
+pub mod stage;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;

@@ -61,8 +61,10 @@ use std::path::PathBuf;
 
 use dapf_config::{Config as DapfConfig, ConfigError};
 use dapf_ipc_types::services::{
-    self, create_publisher, open_service, Message, PortCreateError, ServiceOpenError,
+    self, create_frame_publisher, create_publisher, open_frame_service, open_service, Message,
+    PortCreateError, ServiceOpenError,
 };
+use dapf_ipc_types::FrameHeader;
 use dapf_ipc_types::{Health, LiveConfig, ProcessState, SampleHeader, ValidationError};
 use iceoryx2::node::NodeCreationFailure;
 use iceoryx2::port::publisher::Publisher;
@@ -421,6 +423,20 @@ impl Runtime {
     ) -> Result<Publisher<ipc::Service, T, ()>, RuntimeInitError> {
         let factory = open_service::<ipc::Service, T>(&self.node, service)?;
         let publisher = create_publisher(&factory)?;
+        let _ = publisher.update_connections();
+        Ok(publisher)
+    }
+
+    /// A publisher of `width × height` frames on the frame service `service` (depth `u16`
+    /// or BGR8 `u8`), with the explicit frame limits (two loans), connected.
+    pub fn frame_publisher<P: services::FramePixel>(
+        &self,
+        service: &str,
+        width: u32,
+        height: u32,
+    ) -> Result<Publisher<ipc::Service, [P], FrameHeader>, RuntimeInitError> {
+        let factory = open_frame_service::<ipc::Service, P>(&self.node, service)?;
+        let publisher = create_frame_publisher(&factory, width, height)?;
         let _ = publisher.update_connections();
         Ok(publisher)
     }

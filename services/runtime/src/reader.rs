@@ -43,7 +43,8 @@ impl<T: Message> LatestReader<T> {
     /// Subscribes to the message service `name` (opened with `T::LIMITS`).
     pub fn new(node: &Node<ipc::Service>, name: &str) -> Result<Self, ReaderCreateError> {
         let service = open_service::<ipc::Service, T>(node, name)?;
-        let subscriber = service.subscriber_builder().create()?;
+        // Only the newest sample matters: a buffer of one, whatever the service allows.
+        let subscriber = service.subscriber_builder().buffer_size(1).create()?;
         let _ = subscriber.update_connections();
         Ok(Self {
             subscriber,

@@ -1,10 +1,14 @@
 #![doc = include_str!("../README.md")]
 #![warn(missing_docs)]
 
+mod distance;
 mod noise;
 mod render;
+mod robot;
 mod shape;
 
+pub use distance::{min_separation, shape_distance};
 pub use noise::{DepthNoise, DepthNoiseConfig, DepthNoiseError};
 pub use render::{RenderConfig, RenderConfigError, RenderError, RenderTarget, Renderer};
+pub use robot::{RobotBody, RobotBodyConfig, RobotBodyError, LABEL_ROBOT};
 pub use shape::{BoxShape, Capsule, SceneObject, Shape, ShapeError, Sphere};

@@ -300,13 +300,22 @@ fn cell(value: Option<String>) -> String {
 fn print_table(status: &Status, out: &mut impl Write) -> Result<()> {
     writeln!(
         out,
-        "{:<16} {:<10} {:>8} {:>10} {:>8} {:>9} {:>10} {:>7} {:>8}  last error",
-        "process", "state", "pid", "uptime s", "restarts", "rate Hz", "p99 us", "misses", "beat ms"
+        "{:<16} {:<10} {:>8} {:>10} {:>8} {:>9} {:>10} {:>7} {:>8} {:>10}  last error",
+        "process",
+        "state",
+        "pid",
+        "uptime s",
+        "restarts",
+        "rate Hz",
+        "p99 us",
+        "misses",
+        "beat ms",
+        "probe"
     )?;
     for p in &status.processes {
         writeln!(
             out,
-            "{:<16} {:<10} {:>8} {:>10.1} {:>8} {:>9} {:>10} {:>7} {:>8}  {}",
+            "{:<16} {:<10} {:>8} {:>10.1} {:>8} {:>9} {:>10} {:>7} {:>8} {:>10}  {}",
             p.name,
             serde_json::to_value(p.state)?.as_str().unwrap_or("?"),
             cell(p.pid.map(|v| v.to_string())),
@@ -316,6 +325,7 @@ fn print_table(status: &Status, out: &mut impl Write) -> Result<()> {
             cell(p.p99_cycle_us.map(|v| format!("{v:.1}"))),
             cell(p.deadline_misses.map(|v| v.to_string())),
             cell(p.heartbeat_age_ms.map(|v| format!("{v:.0}"))),
+            cell(p.probe.map(|v| format!("{v:.3}"))),
             p.last_error.as_deref().unwrap_or(""),
         )?;
     }

@@ -1,0 +1,108 @@
+//! No heap allocation in `DriverCore::step` (nor in the simulated backend's read/write)
+//! after construction: a counting global allocator over >= 10 000 cycles of tracking, a
+//! stale-command stop, a resume, live retuning and a shutdown stop.
+#![allow(clippy::needless_range_loop)] // joint-indexed math over several arrays
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use common::{free, setup};
+use dapf_driver::{
+    DriveMode, DriverConfig, DriverCore, DriverInput, DriverOutput, HardwareBackend, RobotCommand,
+    RobotState, SimBackend, StopReason,
+};
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn driver_cycle_allocates_nothing_after_warm_up() {
+    let cfg = DriverConfig::default();
+    let (task, tc) = setup(&cfg);
+    let mut core = DriverCore::new(&cfg, &task, tc.home).unwrap();
+    let mut robot = SimBackend::new(&cfg.sim, tc.home).unwrap();
+    robot.configure().unwrap();
+    robot.activate().unwrap();
+    let slow = DriverConfig {
+        speed_scale: 0.5,
+        ..DriverConfig::default()
+    };
+    let dt = cfg.dt_s();
+    let dt_ns = 2_000_000u64;
+    let mut state = RobotState::default();
+    let mut out = DriverOutput::default();
+    let mut modes = [0usize; 4]; // tracking, stopping(stale), stopped(stale), stopped(shutdown)
+    let mut last_fresh = 0u64;
+    let total = 14_000u64;
+    for k in 0..total {
+        if k == 100 {
+            // Warm-up done. The counter itself works: one box, one count.
+            COUNTING.store(true, Ordering::SeqCst);
+            drop(std::hint::black_box(Box::new(k)));
+            assert_eq!(ALLOCATIONS.swap(0, Ordering::SeqCst), 1);
+        }
+        let t_ns = k * dt_ns;
+        // Cycles 3000..4000: the APF is silent (stale after 50 ms); fresh otherwise.
+        if !(3000..4000).contains(&k) {
+            last_fresh = t_ns;
+        }
+        if k == 6000 {
+            core.apply_config(&slow).unwrap();
+        }
+        if k == 12_000 {
+            core.request_stop();
+        }
+        robot.read(t_ns, dt, &mut state).unwrap();
+        let input = DriverInput {
+            t_ns,
+            measured_q: state.q,
+            measured_dq: state.dq,
+            apf: Some(free(last_fresh)),
+        };
+        core.step(&task, &input, &mut out);
+        let cmd = RobotCommand {
+            q: out.q_cmd,
+            dq: out.dq_cmd,
+            ddq: out.ddq_cmd,
+        };
+        robot.write(t_ns, dt, &cmd).unwrap();
+        match out.mode {
+            DriveMode::Tracking => modes[0] += 1,
+            DriveMode::Stopping(StopReason::StaleCommand) => modes[1] += 1,
+            DriveMode::Stopped(StopReason::StaleCommand) => modes[2] += 1,
+            DriveMode::Stopped(StopReason::Shutdown) => modes[3] += 1,
+            _ => {}
+        }
+    }
+    COUNTING.store(false, Ordering::SeqCst);
+    let allocations = ALLOCATIONS.load(Ordering::SeqCst);
+    println!("modes {modes:?}, allocations {allocations}");
+    assert!(modes.iter().all(|m| *m > 0), "every phase ran: {modes:?}");
+    assert!(modes[0] > 10_000);
+    assert_eq!(allocations, 0);
+}

@@ -1,0 +1,109 @@
+//! The apf stage: fresh frames are used, stale or missing ones make the scene unknown.
+
+use dapf_apf::*;
+use dapf_depth_space::{Camera, DepthImage, Intrinsics};
+use dapf_kinematics::{builtin, forward_kinematics, Frame, Workspace};
+use dapf_scene::{RenderTarget, Renderer, SceneObject, Shape, Sphere};
+use nalgebra::{Matrix3, Rotation3, Translation3};
+
+const Q: [f64; 6] = [0.3, -1.2, 1.4, -1.0, 1.2, 0.5];
+const MS: u64 = 1_000_000;
+
+fn camera() -> Camera {
+    let r = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0);
+    let pose = Frame::from_parts(
+        Translation3::new(-0.5, -3.0, 0.8),
+        Rotation3::from_matrix_unchecked(r),
+    );
+    let k = Intrinsics {
+        fx: 615.0,
+        fy: 615.0,
+        cx: 320.0,
+        cy: 240.0,
+        width: 640,
+        height: 480,
+    };
+    Camera::new(k, pose, 0.001).unwrap()
+}
+
+/// A sphere 0.15 m from the TCP, seen by the camera.
+fn frame(cam: &Camera) -> Vec<u16> {
+    let m = builtin("ur10e").unwrap();
+    let mut ws = Workspace::new(&m);
+    forward_kinematics(&m, &mut ws, &Q).unwrap();
+    let tcp = ws.tcp().translation.vector;
+    let center = tcp + nalgebra::Vector3::new(-0.25, 0.0, 0.0);
+    let mut depth = vec![0u16; 640 * 480];
+    let sphere = SceneObject::new(
+        Shape::Sphere(Sphere {
+            center: center.into(),
+            radius: 0.1,
+        }),
+        [0, 255, 0],
+        1,
+    );
+    Renderer::new(cam)
+        .render(&[sphere], RenderTarget::depth(&mut depth))
+        .unwrap();
+    depth
+}
+
+#[test]
+fn a_fresh_frame_repels_a_stale_or_missing_one_makes_the_scene_unknown() {
+    let cam = camera();
+    let depth = frame(&cam);
+    let image = DepthImage::new(640, 480, &depth).unwrap();
+    let params = ApfSection::default(); // frame_timeout_ms = 150
+    let mut stage = ApfStage::new(builtin("ur10e").unwrap(), 640, 480).unwrap();
+    let mut out = ApfOutput::default();
+    let dq = [0.0; 6];
+
+    // No frame yet: unknown.
+    let s = stage.step(&params, 10 * MS, &Q, &dq, &mut out).unwrap();
+    assert!(out.scene_unknown && s.frame.is_none() && s.frame_age_ns.is_none());
+    let unknown_max = out.q_dot_max;
+
+    let stamp = FrameStamp {
+        seq: 7,
+        camera_stamp_ns: 100 * MS,
+        camera_seq: 3,
+    };
+    stage.update_frame(&cam, &image, stamp).unwrap();
+    let s = stage.step(&params, 140 * MS, &Q, &dq, &mut out).unwrap();
+    assert!(!out.scene_unknown);
+    assert_eq!(s.frame, Some(stamp));
+    assert_eq!(s.frame_age_ns, Some(40 * MS));
+    let tcp = out.control_points().last().unwrap();
+    assert!(tcp.d_min < 0.2 && tcp.f_obs > 0.5, "{tcp:?}");
+    assert!(out.tcp_repulsion.iter().any(|v| v.abs() > 0.0));
+
+    // At the timeout it still counts; just past it the scene is unknown again.
+    let s = stage.step(&params, 250 * MS, &Q, &dq, &mut out).unwrap();
+    assert!(!out.scene_unknown && s.frame.is_some());
+    let s = stage
+        .step(&params, 250 * MS + 1, &Q, &dq, &mut out)
+        .unwrap();
+    assert!(out.scene_unknown && s.frame.is_none());
+    assert_eq!(s.frame_age_ns, Some(150 * MS + 1));
+    assert_eq!(out.tcp_repulsion, [0.0; 3]);
+    assert_eq!(out.q_dot_max, unknown_max);
+    for j in 0..6 {
+        assert!(out.q_dot_max[j] > 0.0 && out.q_dot_min[j] < 0.0);
+    }
+}
+
+#[test]
+fn a_frame_of_another_size_reallocates_and_a_bad_one_drops_the_scene() {
+    let cam = camera();
+    let depth = frame(&cam);
+    let image = DepthImage::new(640, 480, &depth).unwrap();
+    let mut stage = ApfStage::new(builtin("ur10e").unwrap(), 320, 240).unwrap();
+    let stamp = FrameStamp::default();
+    stage.update_frame(&cam, &image, stamp).unwrap();
+    assert_eq!(stage.frame(), Some(stamp));
+    // The camera says 640×480; a 320×240 image from it is refused, and the old frame goes.
+    let small = vec![0u16; 320 * 240];
+    let small = DepthImage::new(320, 240, &small).unwrap();
+    assert!(stage.update_frame(&cam, &small, stamp).is_err());
+    assert_eq!(stage.frame(), None);
+}

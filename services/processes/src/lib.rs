@@ -1,0 +1,189 @@
+//! # dapf-processes
+//!
+//! The stage processes: `dapf-camera`, `dapf-segmentation`, `dapf-apf` and `dapf-driver`.
+//! Each binds one pure stage (a library `step`) to [`dapf_runtime`] — iceoryx2 ports, the
+//! real clock, heartbeat, live configuration — and adds no control logic of its own, so
+//! the lockstep scenario runner, which drives the same steps on a simulated clock,
+//! behaves as the live system does.
+//!
+//! This library holds what the process shells share: the robot model from `[robot]`,
+//! frame-header conversions and live-section overlays.
+
+#![warn(missing_docs)]
+
+pub mod apf;
+pub mod camera;
+pub mod driver;
+pub mod segmentation;
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use dapf_config::stage::overlay_live;
+use dapf_depth_space::{Camera, CameraError, Intrinsics};
+use dapf_ipc_types::{CameraIntrinsics, FrameEncoding, FrameHeader, Pose, SampleHeader};
+use dapf_kinematics::{builtin, Frame, Model};
+use dapf_runtime::{env, Runtime};
+use nalgebra::{Matrix3, Rotation3, Translation3};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+/// The `[robot]` section: which arm every stage models. Structural. (How the arm looks
+/// in the images, its capsules, is `[camera.robot]`: what the simulated camera draws and
+/// the segmentation's robot filter removes.)
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotSection {
+    /// A built-in model (`ur3e`, `ur5e`, `ur10e`, `ur16e`, `supsi`); ignored when `urdf`
+    /// is set.
+    pub model: String,
+    /// A URDF file, relative to the configuration file's directory.
+    pub urdf: Option<std::path::PathBuf>,
+    /// The URDF's tip link; the default is the chain's last link.
+    pub tip: Option<String>,
+}
+
+impl Default for RobotSection {
+    fn default() -> Self {
+        Self {
+            model: "ur10e".to_owned(),
+            urdf: None,
+            tip: None,
+        }
+    }
+}
+
+/// The `[robot]` section and its model (a URDF path is relative to the configuration
+/// file).
+pub fn robot(runtime: &Runtime) -> Result<(RobotSection, Model)> {
+    let section: RobotSection = runtime.section("robot")?;
+    let model = load_model(
+        &section,
+        std::env::var(env::CONFIG).ok().as_deref().map(Path::new),
+    )?;
+    Ok((section, model))
+}
+
+/// The model `section` names; `config_file` anchors a relative URDF path.
+pub fn load_model(section: &RobotSection, config_file: Option<&Path>) -> Result<Model> {
+    match &section.urdf {
+        Some(urdf) => {
+            let path = match config_file {
+                Some(file) => dapf_config::Config::resolve(file, urdf),
+                None => urdf.clone(),
+            };
+            Model::from_urdf_file(&path, section.tip.as_deref())
+                .with_context(|| format!("robot.urdf = {}", path.display()))
+        }
+        None => {
+            builtin(&section.model).with_context(|| format!("robot.model = {:?}", section.model))
+        }
+    }
+}
+
+/// Period of a loop at `rate_hz`, ns.
+#[must_use]
+pub fn period_ns(rate_hz: f64) -> u64 {
+    (1e9 / rate_hz).round() as u64
+}
+
+/// The camera a (validated) frame header describes.
+pub fn camera_from_header(header: &FrameHeader) -> Result<Camera, CameraError> {
+    let k = &header.intrinsics;
+    let r = &header.camera_pose.rotation;
+    let rotation = Matrix3::from_fn(|i, j| r[i][j]);
+    let [x, y, z] = header.camera_pose.position;
+    Camera::new(
+        Intrinsics {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            width: k.width,
+            height: k.height,
+        },
+        Frame::from_parts(
+            Translation3::new(x, y, z),
+            Rotation3::from_matrix_unchecked(rotation),
+        ),
+        header.depth_scale_m,
+    )
+}
+
+/// The frame header of an image `camera` took: `header` carries the stamps (a frame's
+/// stamp is its exposure time), `encoding` what the pixels are.
+#[must_use]
+pub fn frame_header(camera: &Camera, header: SampleHeader, encoding: FrameEncoding) -> FrameHeader {
+    let k = camera.intrinsics();
+    let pose = camera.pose();
+    let r = pose.rotation.matrix();
+    FrameHeader {
+        header,
+        intrinsics: CameraIntrinsics {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            width: k.width,
+            height: k.height,
+        },
+        camera_pose: Pose {
+            position: pose.translation.vector.into(),
+            rotation: std::array::from_fn(|i| std::array::from_fn(|j| r[(i, j)])),
+        },
+        depth_scale_m: camera.depth_scale_m(),
+        encoding: encoding.into(),
+        reserved: 0,
+    }
+}
+
+/// `current` with the live keys of `[section]` from a `config/live` document laid over it,
+/// then checked by `validate`; any error leaves `current` as it was (the caller keeps it).
+/// `Ok(false)` when the document does not touch the section.
+pub fn apply_live_section<T, E>(
+    current: &mut T,
+    section: &str,
+    live_toml: &str,
+    validate: impl FnOnce(&T) -> Result<(), E>,
+) -> Result<bool, dapf_runtime::StageError>
+where
+    T: Serialize + DeserializeOwned,
+    E: std::error::Error + Send + Sync + 'static,
+{
+    let Some(next) = overlay_live(current, section, live_toml)? else {
+        return Ok(false);
+    };
+    validate(&next)?;
+    *current = next;
+    Ok(true)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_header_and_camera_round_trip() {
+        let r = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0);
+        let pose = Frame::from_parts(
+            Translation3::new(-0.5, -3.0, 0.8),
+            Rotation3::from_matrix_unchecked(r),
+        );
+        let k = Intrinsics {
+            fx: 615.0,
+            fy: 610.0,
+            cx: 320.0,
+            cy: 240.0,
+            width: 640,
+            height: 480,
+        };
+        let cam = Camera::new(k, pose, 0.001).unwrap();
+        let h = frame_header(&cam, SampleHeader::origin(3, 10), FrameEncoding::Depth16);
+        h.validate().unwrap();
+        assert_eq!(h.camera_pose.rotation[1], [0.0, 0.0, 1.0]);
+        let back = camera_from_header(&h).unwrap();
+        assert_eq!(back.intrinsics(), cam.intrinsics());
+        assert_eq!(back.pose(), cam.pose());
+        assert_eq!(back.depth_scale_m(), 0.001);
+    }
+}

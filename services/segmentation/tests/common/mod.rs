@@ -1,0 +1,174 @@
+//! The simulated cell shared by the tests and the bench: a UR10e (capsules between its
+//! DH frame origins, from forward kinematics) on a table, battery cells behind it, a green
+//! sphere beside the TCP and a green capsule "person" between the camera and the arm,
+//! seen by a 640×480 camera 2.4 m in front of the robot.
+
+#![allow(dead_code)] // each test binary uses a different part
+
+use dapf_depth_space::{Camera, Frame, Intrinsics};
+use dapf_kinematics::{builtin, forward_kinematics, Workspace};
+use dapf_scene::{BoxShape, Capsule, RenderTarget, Renderer, SceneObject, Shape, Sphere};
+use nalgebra::{Matrix3, Rotation3, Translation3, Vector3};
+
+pub const W: usize = 640;
+pub const H: usize = 480;
+pub const N: usize = W * H;
+
+pub const TABLE: u8 = 1;
+pub const CELL: u8 = 2;
+pub const ROBOT: u8 = 3;
+pub const SPHERE: u8 = 4;
+pub const PERSON: u8 = 5;
+pub const WORKPIECE: u8 = 6;
+
+pub const GREEN: [u8; 3] = [0, 255, 0];
+pub const GREY: [u8; 3] = [128, 128, 128];
+pub const Q: [f64; 6] = [0.3, -1.2, 1.4, -1.0, 1.2, 0.5];
+
+/// Optical frame at `eye` looking at `target`, image x right, y down (base z up).
+fn look_at(eye: Vector3<f64>, target: Vector3<f64>) -> Frame {
+    let z = (target - eye).normalize();
+    let x = z.cross(&Vector3::z()).normalize();
+    let y = z.cross(&x);
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+    Frame::from_parts(Translation3::from(eye), r)
+}
+
+pub fn camera() -> Camera {
+    let intrinsics = Intrinsics {
+        fx: 615.0,
+        fy: 615.0,
+        cx: 319.5,
+        cy: 239.5,
+        width: W as u32,
+        height: H as u32,
+    };
+    let pose = look_at(Vector3::new(-0.4, -2.6, 1.2), Vector3::new(-0.4, -0.2, 0.3));
+    Camera::new(intrinsics, pose, 0.001).unwrap()
+}
+
+/// The UR10e at `q` as capsules between consecutive joint-frame origins and the flange.
+pub fn robot(q: &[f64; 6], color_bgr: [u8; 3]) -> Vec<SceneObject> {
+    let model = builtin("ur10e").unwrap();
+    let mut ws = Workspace::new(&model);
+    forward_kinematics(&model, &mut ws, q).unwrap();
+    let mut points: Vec<Vector3<f64>> = vec![Vector3::zeros()];
+    points.extend((0..6).map(|i| ws.axis_point(i)));
+    points.push(ws.tcp().translation.vector);
+    points.dedup_by(|a, b| (*a - *b).norm() < 1e-6);
+    let radii = [0.09, 0.08, 0.065, 0.06, 0.05, 0.05, 0.045];
+    points
+        .windows(2)
+        .zip(radii)
+        .map(|(p, radius)| {
+            SceneObject::new(
+                Shape::Capsule(Capsule {
+                    a: p[0].into(),
+                    b: p[1].into(),
+                    radius,
+                }),
+                color_bgr,
+                ROBOT,
+            )
+        })
+        .collect()
+}
+
+/// Table top at z = 0 and three cells on it, behind the robot.
+pub fn static_scene() -> Vec<SceneObject> {
+    let mut objects = vec![SceneObject::new(
+        Shape::Box(BoxShape::axis_aligned([-0.4, 0.2, -0.05], [2.4, 1.6, 0.1])),
+        [90, 120, 160],
+        TABLE,
+    )];
+    for x in [-1.2, -0.9, 0.3] {
+        objects.push(SceneObject::new(
+            Shape::Box(BoxShape::axis_aligned([x, 0.6, 0.06], [0.12, 0.1, 0.12])),
+            [200, 60, 30],
+            CELL,
+        ));
+    }
+    objects
+}
+
+/// The green sphere 0.3 m beside the TCP at [`Q`] (the thesis's simulated operator).
+pub fn sphere(center: [f64; 3]) -> SceneObject {
+    SceneObject::new(
+        Shape::Sphere(Sphere {
+            center,
+            radius: 0.1,
+        }),
+        GREEN,
+        SPHERE,
+    )
+}
+
+pub const SPHERE_AT: [f64; 3] = [-1.1377, -0.4856, 0.6326];
+
+/// A green capsule person standing 1.1 m in front of the shoulder, between it and the
+/// camera.
+pub fn person() -> SceneObject {
+    SceneObject::new(
+        Shape::Capsule(Capsule {
+            a: [-0.15, -1.1, 0.0],
+            b: [-0.15, -1.1, 0.9],
+            radius: 0.12,
+        }),
+        GREEN,
+        PERSON,
+    )
+}
+
+/// One rendered frame with its ground-truth labels.
+pub struct Frame3 {
+    pub depth: Vec<u16>,
+    pub color: Vec<u8>,
+    pub labels: Vec<u8>,
+}
+
+pub fn render(renderer: &mut Renderer, objects: &[SceneObject]) -> Frame3 {
+    let mut f = Frame3 {
+        depth: vec![0; N],
+        color: vec![0; 3 * N],
+        labels: vec![0; N],
+    };
+    renderer
+        .render(
+            objects,
+            RenderTarget {
+                depth: &mut f.depth,
+                color: Some(&mut f.color),
+                labels: Some(&mut f.labels),
+            },
+        )
+        .unwrap();
+    f
+}
+
+/// Recall and precision of `mask` (non-zero output pixels) against the measured pixels
+/// whose label is in `truth`.
+pub fn score(output: &[u16], labels: &[u8], depth: &[u16], truth: &[u8]) -> (f64, f64, usize) {
+    let (mut hit, mut positives, mut relevant) = (0usize, 0usize, 0usize);
+    for i in 0..output.len() {
+        let is_truth = truth.contains(&labels[i]) && depth[i] != 0;
+        relevant += usize::from(is_truth);
+        positives += usize::from(output[i] != 0);
+        hit += usize::from(is_truth && output[i] != 0);
+    }
+    let recall = hit as f64 / relevant.max(1) as f64;
+    let precision = if positives == 0 {
+        1.0
+    } else {
+        hit as f64 / positives as f64
+    };
+    (recall, precision, relevant)
+}
+
+/// Output pixels whose label is `label`.
+pub fn count_label(output: &[u16], labels: &[u8], label: u8) -> usize {
+    output
+        .iter()
+        .zip(labels)
+        .filter(|(o, l)| **o != 0 && **l == label)
+        .count()
+}

@@ -1,0 +1,385 @@
+//! The whole pipeline, end to end: `dapf start` on `config/default.toml` (with its own
+//! state directory and iceoryx2 prefix, the scripted operator standing where the task's
+//! reference path would run into them, and a 1.5 s restart back-off for the apf process) starts the real camera, segmentation, apf
+//! and driver processes. From the published joint states, the camera frames' scenario
+//! time and the configured scene, the test proves that
+//!
+//! - the reference task alone would come closer to the operator than the safety distance
+//!   (so avoidance is needed), while the robot keeps more than it at all times;
+//! - no joint leaves its position or velocity limits;
+//! - the robot completes pick & place loops while the operator comes and goes;
+//! - killing the apf process brings the robot to a jerk-limited stop within
+//!   `driver.apf_timeout_ms + driver.max_stop_time_s`, and it moves on once the supervisor
+//!   has restarted the apf process.
+//!
+//! Times and figures are printed; only behaviour is asserted.
+
+mod common;
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use common::Instance;
+use dapf_camera::{CameraConfig, Operator};
+use dapf_driver::{DriverConfig, Task, TaskConfig};
+use dapf_ipc_types::services::{self, open_joint_state_service};
+use dapf_ipc_types::{ApfCommand, JointState};
+use dapf_kinematics::{builtin, Model};
+use dapf_runtime::{iceoryx2_config, monotonic_ns, LatestFrameReader, LatestReader};
+use dapf_scene::{min_separation, RobotBody};
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use serde_json::Value;
+
+/// Only `[supervisor]` is templated: the test writes `config/default.toml` itself.
+const CONFIG: &str = "[supervisor]\nstate_dir = \"{state}\"\niceoryx2_prefix = \"{prefix}\"\n";
+const NAMES: [&str; 4] = ["camera", "segmentation", "apf", "driver"];
+
+/// Closest the robot may come to the operator, m.
+const SAFETY_DISTANCE_M: f64 = 0.10;
+
+/// The default configuration with this test's state directory and prefix, a 1.5 s
+/// restart back-off for the apf process (so that the whole stop can be seen), and an
+/// operator who walks in at 3 s, stands 0.4 m beside the place area for 8 s and leaves.
+fn pipeline_config(it: &Instance) -> String {
+    let default = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/default.toml"
+    ))
+    .expect("config/default.toml");
+    let mut doc: toml::Table = default.parse().expect("config/default.toml is TOML");
+    let overrides: toml::Table = format!(
+        r#"
+[supervisor]
+state_dir = "{}"
+iceoryx2_prefix = "{}"
+
+[processes.apf]
+backoff_initial_ms = 1500
+
+[camera.operator]
+start_s = 3.0
+repeat = false
+path = [
+  {{ t_s = 0.0, position = [-2.5, -0.75, 0.0] }},
+  {{ t_s = 2.0, position = [-0.85, -0.75, 0.0] }},
+  {{ t_s = 10.0, position = [-0.85, -0.75, 0.0] }},
+  {{ t_s = 12.0, position = [-2.5, -0.75, 0.0] }},
+]
+"#,
+        it.dir.join("state").display(),
+        it.prefix
+    )
+    .parse()
+    .expect("overrides");
+    merge(&mut doc, overrides);
+    toml::to_string(&doc).expect("config as TOML")
+}
+
+fn merge(base: &mut toml::Table, top: toml::Table) {
+    for (key, value) in top {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => merge(b, t),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
+/// What the test reads of the running system.
+#[derive(Default)]
+struct Record {
+    joints: Vec<JointState>,
+    /// (seq, stamp) of the camera frames seen.
+    frames: Vec<(u64, u64)>,
+    commands: Vec<ApfCommand>,
+}
+
+/// Subscribes to the joint states (every sample, a buffer of 64), the camera frames and
+/// the APF commands of the instance, and records them until told to stop.
+fn recorder(prefix: &str, stop: Arc<AtomicBool>) -> JoinHandle<Record> {
+    let config = iceoryx2_config(prefix).expect("iceoryx2 config");
+    std::thread::spawn(move || {
+        let node = NodeBuilder::new()
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .expect("recorder node");
+        let joint_service =
+            open_joint_state_service(&node, services::ROBOT_JOINT_STATE).expect("joint states");
+        let joints = joint_service
+            .subscriber_builder()
+            .buffer_size(64)
+            .create()
+            .expect("joint state subscriber");
+        let _ = joints.update_connections();
+        let mut frames: LatestFrameReader<u16> =
+            LatestFrameReader::new(&node, services::CAMERA_DEPTH).expect("camera frames");
+        let mut commands: LatestReader<ApfCommand> =
+            LatestReader::new(&node, services::APF_COMMAND).expect("apf commands");
+        let mut record = Record::default();
+        while !stop.load(Ordering::Relaxed) {
+            while let Ok(Some(sample)) = joints.receive() {
+                let js = *sample.payload();
+                js.validate().expect("a published joint state is valid");
+                record.joints.push(js);
+            }
+            if frames.poll() {
+                let (h, _) = frames.latest().expect("frame");
+                record.frames.push((h.header.seq, h.header.stamp_ns));
+            }
+            if let Some(c) = commands.poll() {
+                record.commands.push(*c);
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        record
+    })
+}
+
+/// Scenario time of the camera at monotonic `stamp_ns`: frame `seq` shows
+/// `t = (seq − 1) / rate`, and time runs on between frames (at most one period).
+fn scenario_time(frames: &[(u64, u64)], rate_hz: f64, stamp_ns: u64) -> Option<f64> {
+    let i = frames.partition_point(|&(_, s)| s <= stamp_ns);
+    let &(seq, s) = frames.get(i.checked_sub(1)?)?;
+    let since = ((stamp_ns - s) as f64 / 1e9).min(1.0 / rate_hz);
+    Some((seq - 1) as f64 / rate_hz + since)
+}
+
+struct Scene {
+    model: Model,
+    camera: CameraConfig,
+    driver: DriverConfig,
+    task_cfg: TaskConfig,
+}
+
+impl Scene {
+    fn load(it: &Instance) -> Self {
+        let config = dapf_config::Config::load(&it.config).expect("test config");
+        let section =
+            |name: &str| toml::Value::Table(config.sections.get(name).cloned().unwrap_or_default());
+        Self {
+            model: builtin("ur10e").expect("ur10e"),
+            camera: section("camera").try_into().expect("[camera]"),
+            driver: section("driver").try_into().expect("[driver]"),
+            task_cfg: section("task").try_into().expect("[task]"),
+        }
+    }
+}
+
+/// A latest-joint-state reader of the instance (with its node).
+fn joint_reader(prefix: &str) -> (Node<ipc::Service>, LatestReader<JointState>) {
+    let config = iceoryx2_config(prefix).expect("iceoryx2 config");
+    let node = NodeBuilder::new()
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .expect("test node");
+    let reader = LatestReader::new(&node, services::ROBOT_JOINT_STATE).expect("joint states");
+    (node, reader)
+}
+
+fn joint_q(js: &JointState) -> [f64; 6] {
+    std::array::from_fn(|j| js.position[j])
+}
+
+fn driver_loops(status: &Value) -> f64 {
+    Instance::row(status, "driver")["probe"]
+        .as_f64()
+        .unwrap_or(0.0)
+}
+
+#[test]
+fn the_pipeline_avoids_the_operator_completes_the_task_and_stops_without_apf() {
+    let it = Instance::new("pipeline");
+    it.write_config(&pipeline_config(&it));
+    let scene = Scene::load(&it);
+    let mut body = RobotBody::new(&scene.model, &scene.camera.robot.body()).expect("body");
+    let mut operator = Operator::new(&scene.camera.operator).expect("operator");
+    let task = Task::new(&scene.model, &scene.task_cfg, &scene.driver).expect("task");
+
+    // Without avoidance, the task's reference path runs into the standing operator.
+    let standing_t = 8.0;
+    let reference_min = (0..(task.loop_duration_s() * 100.0) as usize)
+        .map(|k| {
+            let q = task.sample(k as f64 / 100.0).q;
+            min_separation(body.update(&q), operator.shapes_at(standing_t))
+        })
+        .fold(f64::INFINITY, f64::min);
+    println!("reference path to the standing operator: {reference_min:.3} m");
+    assert!(
+        reference_min < SAFETY_DISTANCE_M,
+        "the scenario must need avoidance: {reference_min}"
+    );
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let rec = recorder(&it.prefix, stop.clone());
+    it.start();
+    let begin = Instant::now();
+    // The operator comes (3 s) and goes (15 s); two loops take about 28 s undisturbed.
+    let status = it.wait_for_within("two task loops", Duration::from_secs(120), |s| {
+        driver_loops(s) >= 2.0 && Instance::row(s, "camera")["probe"].as_f64() > Some(16.0)
+    });
+    println!(
+        "two loops after {:.1} s; camera at t = {:.1} s",
+        begin.elapsed().as_secs_f64(),
+        Instance::row(&status, "camera")["probe"]
+    );
+
+    // Kill the apf process while the robot moves fast.
+    let apf_pid = Instance::pid(&status, "apf");
+    let mut joints = joint_reader(&it.prefix);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let killed_ns = loop {
+        if let Some(js) = joints.1.poll() {
+            if (0..6).any(|j| js.velocity[j].abs() > 0.3) {
+                let now = monotonic_ns();
+                kill(Pid::from_raw(apf_pid), Signal::SIGKILL).expect("kill apf");
+                break now;
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the robot never moved at 0.3 rad/s"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    let restarted = it.wait_for("apf restarted", |s| {
+        let row = Instance::row(s, "apf");
+        row["state"] == "healthy" && row["pid"].as_i64().is_some_and(|p| p as i32 != apf_pid)
+    });
+    let restarted_ns = monotonic_ns();
+    let loops_at_restart = driver_loops(&restarted);
+    it.wait_for_within("a loop after the restart", Duration::from_secs(60), |s| {
+        driver_loops(s) >= loops_at_restart + 1.0
+    });
+    stop.store(true, Ordering::Relaxed);
+    let record = rec.join().expect("recorder");
+    let output = it.dapf(&["stop"]);
+    assert!(output.status.success(), "{}", common::text(&output.stderr));
+
+    // Every joint state: limits and separation.
+    let limits = scene.model.joints();
+    let rate = scene.camera.rate_hz;
+    assert!(
+        record.joints.len() > 10_000,
+        "{} joint states",
+        record.joints.len()
+    );
+    assert!(!record.frames.is_empty() && !record.commands.is_empty());
+    let mut min_sep = f64::INFINITY;
+    let mut min_at = 0.0;
+    let mut near_s = 0.0;
+    let mut timeline: Vec<f64> = Vec::new();
+    for js in &record.joints {
+        let q = joint_q(js);
+        for (j, l) in limits.iter().enumerate() {
+            assert!(
+                l.limits.contains(q[j]),
+                "joint {j} at {} outside its limits",
+                q[j]
+            );
+            let v = js.velocity[j].abs();
+            assert!(
+                v <= scene.driver.velocity_limit_rad_s[j] * 1.01,
+                "joint {j} at {v} rad/s"
+            );
+        }
+        let Some(t) = scenario_time(&record.frames, rate, js.header.stamp_ns) else {
+            continue;
+        };
+        let d = min_separation(body.update(&q), operator.shapes_at(t));
+        let second = t as usize;
+        if timeline.len() <= second {
+            timeline.resize(second + 1, f64::INFINITY);
+        }
+        timeline[second] = timeline[second].min(d);
+        if d < 0.4 {
+            near_s += 1.0 / scene.driver.rate_hz;
+        }
+        if d < min_sep {
+            min_sep = d;
+            min_at = t;
+        }
+    }
+    println!(
+        "closest approach {min_sep:.3} m at t = {min_at:.2} s; {near_s:.1} s within 0.4 m; \
+         {} joint states, {} frames, {} commands",
+        record.joints.len(),
+        record.frames.len(),
+        record.commands.len()
+    );
+    let per_second: Vec<String> = timeline
+        .iter()
+        .enumerate()
+        .filter(|(_, d)| d.is_finite())
+        .map(|(t, d)| format!("{t}:{d:.2}"))
+        .collect();
+    println!(
+        "closest approach per second of scenario time: {}",
+        per_second.join(" ")
+    );
+    assert!(near_s > 1.0, "the operator never came near: {near_s} s");
+    assert!(
+        min_sep > SAFETY_DISTANCE_M,
+        "the robot came within {min_sep} m of the operator at t = {min_at} s"
+    );
+
+    // The stop after the kill: jerk-limited and within the configured time.
+    let after_kill: Vec<&JointState> = record
+        .joints
+        .iter()
+        .filter(|js| js.header.stamp_ns >= killed_ns && js.header.stamp_ns <= restarted_ns)
+        .collect();
+    let speed = |js: &JointState| (0..6).map(|j| js.velocity[j].abs()).fold(0.0, f64::max);
+    let v0 = after_kill.first().map(|js| speed(js)).unwrap_or(0.0);
+    let budget_ns =
+        ((scene.driver.apf_timeout_ms * 1e-3 + scene.driver.max_stop_time_s) * 1e9) as u64;
+    let stopped = after_kill
+        .iter()
+        .find(|js| speed(js) < 1e-3)
+        .map(|js| js.header.stamp_ns - killed_ns);
+    println!(
+        "apf killed at {:.2} rad/s: stopped after {:?} ms (budget {} ms); restarted after {:.0} ms",
+        v0,
+        stopped.map(|ns| ns as f64 / 1e6),
+        budget_ns / 1_000_000,
+        (restarted_ns - killed_ns) as f64 / 1e6
+    );
+    let stopped = stopped.expect("the robot stopped after the apf was killed");
+    // The sim's velocity lag (tau) and latency add to the commanded stop.
+    let lag_ns = ((scene.driver.sim.tau_s * 5.0 + 0.01) * 1e9) as u64;
+    assert!(stopped <= budget_ns + lag_ns, "stop took {stopped} ns");
+    for w in after_kill.windows(2) {
+        let dt = (w[1].header.stamp_ns - w[0].header.stamp_ns) as f64 / 1e9;
+        if dt <= 0.0 || dt > 0.01 {
+            continue;
+        }
+        for j in 0..6 {
+            let jerk = (w[1].acceleration[j] - w[0].acceleration[j]).abs() / dt;
+            // The commanded acceleration changes by at most jerk·dt per cycle; cycles of
+            // the real clock may be a little longer or shorter than the nominal period.
+            let nominal = 1.0 / scene.driver.rate_hz;
+            assert!(
+                jerk * dt <= scene.driver.jerk_limit_rad_s3[j] * nominal * 1.01 + 1e-9,
+                "joint {j}: jerk {jerk} rad/s³ during the stop"
+            );
+        }
+    }
+    // And it moved again after the restart.
+    let resumed = record
+        .joints
+        .iter()
+        .filter(|js| js.header.stamp_ns > restarted_ns)
+        .map(speed)
+        .fold(0.0, f64::max);
+    assert!(
+        resumed > 0.1,
+        "no motion after the restart: {resumed} rad/s"
+    );
+}

@@ -8,6 +8,7 @@
 //!   (so avoidance is needed), while the robot keeps more than it at all times;
 //! - no joint leaves its position or velocity limits;
 //! - the robot completes pick & place loops while the operator comes and goes;
+//! - `dapf camera record` writes frames that the replay source plays back;
 //! - killing the apf process brings the robot to a jerk-limited stop within
 //!   `driver.apf_timeout_ms + driver.max_stop_time_s`, and it moves on once the supervisor
 //!   has restarted the apf process.
@@ -18,19 +19,16 @@ mod common;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use common::system::{default_config_with, joint_reader, recorder};
 use common::Instance;
-use dapf_camera::{CameraConfig, Operator};
+use dapf_camera::{CameraConfig, FrameOut, Operator, ReplaySource, SourceKind};
 use dapf_driver::{DriverConfig, Task, TaskConfig};
-use dapf_ipc_types::services::{self, open_joint_state_service};
-use dapf_ipc_types::{ApfCommand, JointState};
+use dapf_ipc_types::JointState;
 use dapf_kinematics::{builtin, Model};
-use dapf_runtime::{iceoryx2_config, monotonic_ns, LatestFrameReader, LatestReader};
+use dapf_runtime::monotonic_ns;
 use dapf_scene::{min_separation, RobotBody};
-use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::*;
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use serde_json::Value;
@@ -39,25 +37,9 @@ use serde_json::Value;
 const CONFIG: &str = "[supervisor]\nstate_dir = \"{state}\"\niceoryx2_prefix = \"{prefix}\"\n";
 const NAMES: [&str; 4] = ["camera", "segmentation", "apf", "driver"];
 
-/// Closest the robot may come to the operator, m.
-const SAFETY_DISTANCE_M: f64 = 0.10;
-
-/// The default configuration with this test's state directory and prefix, a 1.5 s
-/// restart back-off for the apf process (so that the whole stop can be seen), and an
-/// operator who walks in at 3 s, stands 0.4 m beside the place area for 8 s and leaves.
-fn pipeline_config(it: &Instance) -> String {
-    let default = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../config/default.toml"
-    ))
-    .expect("config/default.toml");
-    let mut doc: toml::Table = default.parse().expect("config/default.toml is TOML");
-    let overrides: toml::Table = format!(
-        r#"
-[supervisor]
-state_dir = "{}"
-iceoryx2_prefix = "{}"
-
+/// A 1.5 s restart back-off for the apf process (so that the whole stop can be seen), and
+/// an operator who walks in at 3 s, stands 0.4 m beside the place area for 8 s and leaves.
+const SCENARIO: &str = r#"
 [processes.apf]
 backoff_initial_ms = 1500
 
@@ -65,82 +47,15 @@ backoff_initial_ms = 1500
 start_s = 3.0
 repeat = false
 path = [
-  {{ t_s = 0.0, position = [-2.5, -0.75, 0.0] }},
-  {{ t_s = 2.0, position = [-0.85, -0.75, 0.0] }},
-  {{ t_s = 10.0, position = [-0.85, -0.75, 0.0] }},
-  {{ t_s = 12.0, position = [-2.5, -0.75, 0.0] }},
+  { t_s = 0.0, position = [-2.5, -0.75, 0.0] },
+  { t_s = 2.0, position = [-0.85, -0.75, 0.0] },
+  { t_s = 10.0, position = [-0.85, -0.75, 0.0] },
+  { t_s = 12.0, position = [-2.5, -0.75, 0.0] },
 ]
-"#,
-        it.dir.join("state").display(),
-        it.prefix
-    )
-    .parse()
-    .expect("overrides");
-    merge(&mut doc, overrides);
-    toml::to_string(&doc).expect("config as TOML")
-}
+"#;
 
-fn merge(base: &mut toml::Table, top: toml::Table) {
-    for (key, value) in top {
-        match (base.get_mut(&key), value) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => merge(b, t),
-            (_, value) => {
-                base.insert(key, value);
-            }
-        }
-    }
-}
-
-/// What the test reads of the running system.
-#[derive(Default)]
-struct Record {
-    joints: Vec<JointState>,
-    /// (seq, stamp) of the camera frames seen.
-    frames: Vec<(u64, u64)>,
-    commands: Vec<ApfCommand>,
-}
-
-/// Subscribes to the joint states (every sample, a buffer of 64), the camera frames and
-/// the APF commands of the instance, and records them until told to stop.
-fn recorder(prefix: &str, stop: Arc<AtomicBool>) -> JoinHandle<Record> {
-    let config = iceoryx2_config(prefix).expect("iceoryx2 config");
-    std::thread::spawn(move || {
-        let node = NodeBuilder::new()
-            .config(&config)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .expect("recorder node");
-        let joint_service =
-            open_joint_state_service(&node, services::ROBOT_JOINT_STATE).expect("joint states");
-        let joints = joint_service
-            .subscriber_builder()
-            .buffer_size(64)
-            .create()
-            .expect("joint state subscriber");
-        let _ = joints.update_connections();
-        let mut frames: LatestFrameReader<u16> =
-            LatestFrameReader::new(&node, services::CAMERA_DEPTH).expect("camera frames");
-        let mut commands: LatestReader<ApfCommand> =
-            LatestReader::new(&node, services::APF_COMMAND).expect("apf commands");
-        let mut record = Record::default();
-        while !stop.load(Ordering::Relaxed) {
-            while let Ok(Some(sample)) = joints.receive() {
-                let js = *sample.payload();
-                js.validate().expect("a published joint state is valid");
-                record.joints.push(js);
-            }
-            if frames.poll() {
-                let (h, _) = frames.latest().expect("frame");
-                record.frames.push((h.header.seq, h.header.stamp_ns));
-            }
-            if let Some(c) = commands.poll() {
-                record.commands.push(*c);
-            }
-            std::thread::sleep(Duration::from_millis(2));
-        }
-        record
-    })
-}
+/// Closest the robot may come to the operator, m.
+const SAFETY_DISTANCE_M: f64 = 0.10;
 
 /// Scenario time of the camera at monotonic `stamp_ns`: frame `seq` shows
 /// `t = (seq − 1) / rate`, and time runs on between frames (at most one period).
@@ -172,18 +87,6 @@ impl Scene {
     }
 }
 
-/// A latest-joint-state reader of the instance (with its node).
-fn joint_reader(prefix: &str) -> (Node<ipc::Service>, LatestReader<JointState>) {
-    let config = iceoryx2_config(prefix).expect("iceoryx2 config");
-    let node = NodeBuilder::new()
-        .config(&config)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .expect("test node");
-    let reader = LatestReader::new(&node, services::ROBOT_JOINT_STATE).expect("joint states");
-    (node, reader)
-}
-
 fn joint_q(js: &JointState) -> [f64; 6] {
     std::array::from_fn(|j| js.position[j])
 }
@@ -194,10 +97,40 @@ fn driver_loops(status: &Value) -> f64 {
         .unwrap_or(0.0)
 }
 
+/// `dapf camera record` writes frames of the running camera that the replay source plays
+/// back: the size of the camera, with the scene (a fifth of the view) in depth.
+fn record_and_replay(it: &Instance, camera: &CameraConfig) {
+    let dir = it.dir.join("recorded");
+    let out = it.dapf(&[
+        "camera",
+        "record",
+        "--frames",
+        "3",
+        "--out",
+        dir.to_str().expect("utf-8 path"),
+    ]);
+    assert!(out.status.success(), "{}", common::text(&out.stderr));
+    let mut replay_cfg = camera.clone();
+    replay_cfg.source = SourceKind::Replay;
+    replay_cfg.replay.dir = dir;
+    let mut replay = ReplaySource::open(&replay_cfg).expect("replay of the recording");
+    assert_eq!(replay.len(), 3);
+    let mut depth = vec![0u16; camera.pixels()];
+    let mut color = vec![0u8; camera.pixels() * 3];
+    for _ in 0..3 {
+        let _ = replay
+            .step(FrameOut::new(&mut depth, &mut color))
+            .expect("replayed frame");
+        let seen = depth.iter().filter(|&&d| d > 0).count();
+        assert!(seen > camera.pixels() / 10, "{seen} pixels with depth");
+        assert!(color.iter().any(|&c| c > 0));
+    }
+}
+
 #[test]
 fn the_pipeline_avoids_the_operator_completes_the_task_and_stops_without_apf() {
     let it = Instance::new("pipeline");
-    it.write_config(&pipeline_config(&it));
+    it.write_config(&default_config_with(&it, SCENARIO));
     let scene = Scene::load(&it);
     let mut body = RobotBody::new(&scene.model, &scene.camera.robot.body()).expect("body");
     let mut operator = Operator::new(&scene.camera.operator).expect("operator");
@@ -217,10 +150,12 @@ fn the_pipeline_avoids_the_operator_completes_the_task_and_stops_without_apf() {
         "the scenario must need avoidance: {reference_min}"
     );
 
-    let stop = Arc::new(AtomicBool::new(false));
-    let rec = recorder(&it.prefix, stop.clone());
     it.start();
     let begin = Instant::now();
+    // Frame services take one observer besides their consumer: record first.
+    record_and_replay(&it, &scene.camera);
+    let stop = Arc::new(AtomicBool::new(false));
+    let rec = recorder(&it.prefix, stop.clone());
     // The operator comes (3 s) and goes (15 s); two loops take about 28 s undisturbed.
     let status = it.wait_for_within("two task loops", Duration::from_secs(120), |s| {
         driver_loops(s) >= 2.0 && Instance::row(s, "camera")["probe"].as_f64() > Some(16.0)

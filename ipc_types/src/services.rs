@@ -124,13 +124,14 @@ pub const JOINT_STATE_LIMITS: ServiceLimits = ServiceLimits {
     publisher_max_loaned_samples: 1,
 };
 
-/// `apf/command`: the APF writes; the driver and tools read.
+/// `apf/command`: the APF writes; the driver and tools read. The driver reads the latest
+/// (a buffer of 1); a recorder may buffer up to 16 (32 ms at 500 Hz) to see every command.
 pub const APF_COMMAND_LIMITS: ServiceLimits = ServiceLimits {
     max_publishers: 2,
     max_subscribers: 4,
     max_nodes: 8,
     history_size: 1,
-    subscriber_max_buffer_size: 1,
+    subscriber_max_buffer_size: 16,
     subscriber_max_borrowed_samples: 2,
     publisher_max_loaned_samples: 1,
 };
@@ -440,22 +441,20 @@ mod tests {
         // 8 readers × (64 buffered + 2 borrowed) + history + loan: about 100 kB.
         assert_eq!(JOINT_STATE_LIMITS.preallocated_samples(), 530);
         assert!(JOINT_STATE_LIMITS.preallocated_samples() * size_of::<JointState>() < 200_000);
-        assert_eq!(APF_COMMAND_LIMITS.preallocated_samples(), 14);
+        assert_eq!(APF_COMMAND_LIMITS.preallocated_samples(), 74);
         assert_eq!(LIVE_CONFIG_LIMITS.preallocated_samples(), 34);
         assert_eq!(HEALTH_LIMITS.preallocated_samples(), 10);
     }
 
     #[test]
     fn every_service_keeps_only_the_latest_sample() {
-        // Except that a joint-state recorder may buffer 64 (stage readers take 1).
+        // Except that recorders of joint states and commands may buffer (stage readers
+        // take 1).
         assert_eq!(JOINT_STATE_LIMITS.subscriber_max_buffer_size, 64);
+        assert_eq!(APF_COMMAND_LIMITS.subscriber_max_buffer_size, 16);
         assert_eq!(JOINT_STATE_LIMITS.history_size, 1);
-        for limits in [
-            APF_COMMAND_LIMITS,
-            FRAME_LIMITS,
-            LIVE_CONFIG_LIMITS,
-            HEALTH_LIMITS,
-        ] {
+        assert_eq!(APF_COMMAND_LIMITS.history_size, 1);
+        for limits in [FRAME_LIMITS, LIVE_CONFIG_LIMITS, HEALTH_LIMITS] {
             assert_eq!(limits.subscriber_max_buffer_size, 1, "{limits:?}");
             assert!(limits.history_size <= 1, "{limits:?}");
         }

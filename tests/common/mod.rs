@@ -16,6 +16,8 @@ use nix::unistd::Pid;
 use serde_json::Value;
 
 use super::{CONFIG, NAMES};
+
+pub mod system;
 /// Longest any one command or wait may take.
 pub const WATCHDOG: Duration = Duration::from_secs(60);
 

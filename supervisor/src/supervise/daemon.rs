@@ -675,7 +675,9 @@ impl Daemon {
                     },
                     restarts: p.restarts,
                     rate_hz: h.map(|h| h.rate_hz),
+                    p50_cycle_us: h.map(|h| h.cycle_p50_us),
                     p99_cycle_us: h.map(|h| h.cycle_p99_us),
+                    max_cycle_us: h.map(|h| h.cycle_max_us),
                     deadline_misses: h.map(|h| h.deadline_misses),
                     heartbeat_age_ms: p
                         .last_beat

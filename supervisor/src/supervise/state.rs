@@ -174,8 +174,12 @@ pub struct ProcessRow {
     pub restarts: u32,
     /// Measured loop rate from its last heartbeat, Hz.
     pub rate_hz: Option<f64>,
+    /// Median cycle time from its last heartbeat, µs.
+    pub p50_cycle_us: Option<f64>,
     /// 99th-percentile cycle time from its last heartbeat, µs.
     pub p99_cycle_us: Option<f64>,
+    /// Longest cycle time in its last heartbeat's window, µs.
+    pub max_cycle_us: Option<f64>,
     /// Deadline misses from its last heartbeat.
     pub deadline_misses: Option<u64>,
     /// Age of its last heartbeat, ms.

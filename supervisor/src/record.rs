@@ -1,0 +1,91 @@
+//! `dapf camera record`: writes the frames of a running instance's camera as the PNG
+//! directory that `[camera] source = "replay"` plays back.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use dapf_camera::write_frame_png;
+use dapf_ipc_types::services;
+use dapf_runtime::{iceoryx2_config, LatestFrameReader};
+use iceoryx2::prelude::*;
+
+use crate::supervise::cli::Instance;
+
+/// `dapf camera …`.
+#[derive(Args, Debug)]
+pub struct CameraArgs {
+    #[command(subcommand)]
+    command: CameraCommand,
+}
+
+#[derive(Subcommand, Debug)]
+enum CameraCommand {
+    /// Records the running camera's depth and colour frames as `depth_%06d.png` (16-bit
+    /// grey, depth units) and `color_%06d.png` (RGB8) for `source = "replay"`.
+    Record(RecordArgs),
+}
+
+#[derive(Args, Debug)]
+struct RecordArgs {
+    #[command(flatten)]
+    instance: Instance,
+    /// Directory to write the frames into (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+    /// How many frames to record.
+    #[arg(long, default_value_t = 30)]
+    frames: u64,
+    /// Give up when no new frame arrives for this long, s.
+    #[arg(long, default_value_t = 5.0)]
+    timeout_s: f64,
+}
+
+/// Runs `dapf camera`.
+pub fn run(args: CameraArgs) -> Result<ExitCode> {
+    let CameraCommand::Record(args) = args.command;
+    if args.frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    if !(args.timeout_s.is_finite() && args.timeout_s > 0.0) {
+        bail!("--timeout-s = {} must be > 0", args.timeout_s);
+    }
+    let config = dapf_config::Config::load(&args.instance.config)?;
+    let iox = iceoryx2_config(&config.supervisor.iceoryx2_prefix)?;
+    let node = NodeBuilder::new()
+        .config(&iox)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("iceoryx2 node: {e:?}"))?;
+    let mut depth: LatestFrameReader<u16> = LatestFrameReader::new(&node, services::CAMERA_DEPTH)?;
+    let mut color: LatestFrameReader<u8> = LatestFrameReader::new(&node, services::CAMERA_COLOR)?;
+    std::fs::create_dir_all(&args.out).with_context(|| args.out.display().to_string())?;
+    let timeout = Duration::from_secs_f64(args.timeout_s);
+    let mut written = 0;
+    let mut last_seq = 0;
+    let mut last_frame = Instant::now();
+    while written < args.frames {
+        depth.poll();
+        color.poll();
+        let fresh = depth.latest().filter(|(h, _)| h.header.seq != last_seq);
+        match (fresh, color.latest()) {
+            (Some((d, pixels)), Some((c, bgr))) if c.header.seq == d.header.seq => {
+                let k = d.intrinsics;
+                write_frame_png(&args.out, written, k.width, k.height, pixels, Some(bgr))?;
+                last_seq = d.header.seq;
+                written += 1;
+                last_frame = Instant::now();
+            }
+            _ if last_frame.elapsed() > timeout => bail!(
+                "no camera frame for {:.1} s: is an instance of {} running?",
+                args.timeout_s,
+                args.instance.config.display()
+            ),
+            _ => std::thread::sleep(Duration::from_millis(2)),
+        }
+    }
+    println!("{written} frames written to {}", args.out.display());
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,119 @@
+//! Running the whole pipeline of `config/default.toml` and reading it from the outside:
+//! the configuration with a test's own state directory, prefix and overrides, and a
+//! recorder of every joint state, camera frame header and APF command.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use dapf_ipc_types::services::{self, open_apf_command_service, open_joint_state_service};
+use dapf_ipc_types::{ApfCommand, JointState};
+use dapf_runtime::{iceoryx2_config, LatestFrameReader, LatestReader};
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+
+use super::Instance;
+
+/// `config/default.toml` with `it`'s state directory and iceoryx2 prefix, and the TOML
+/// tables of `overrides` laid over it (a key in `overrides` replaces the default's).
+pub fn default_config_with(it: &Instance, overrides: &str) -> String {
+    let default = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/default.toml"
+    ))
+    .expect("config/default.toml");
+    let mut doc: toml::Table = default.parse().expect("config/default.toml is TOML");
+    let instance: toml::Table = format!(
+        "[supervisor]\nstate_dir = \"{}\"\niceoryx2_prefix = \"{}\"\n",
+        it.dir.join("state").display(),
+        it.prefix
+    )
+    .parse()
+    .expect("instance table");
+    merge(&mut doc, instance);
+    merge(&mut doc, overrides.parse().expect("overrides are TOML"));
+    toml::to_string(&doc).expect("config as TOML")
+}
+
+fn merge(base: &mut toml::Table, top: toml::Table) {
+    for (key, value) in top {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => merge(b, t),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
+/// What a test reads of the running system.
+#[derive(Default)]
+pub struct Record {
+    /// Every joint state.
+    pub joints: Vec<JointState>,
+    /// (seq, stamp) of the camera frames seen.
+    pub frames: Vec<(u64, u64)>,
+    /// Every APF command.
+    pub commands: Vec<ApfCommand>,
+}
+
+fn node(prefix: &str) -> Node<ipc::Service> {
+    let config = iceoryx2_config(prefix).expect("iceoryx2 config");
+    NodeBuilder::new()
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .expect("test node")
+}
+
+/// Subscribes to the joint states (a buffer of 64), the APF commands (16) and the camera
+/// frames of the instance, and records them until `stop` is set.
+pub fn recorder(prefix: &str, stop: Arc<AtomicBool>) -> JoinHandle<Record> {
+    let prefix = prefix.to_owned();
+    std::thread::spawn(move || {
+        let node = node(&prefix);
+        let joints = open_joint_state_service(&node, services::ROBOT_JOINT_STATE)
+            .expect("joint states")
+            .subscriber_builder()
+            .buffer_size(64)
+            .create()
+            .expect("joint state subscriber");
+        let commands = open_apf_command_service(&node, services::APF_COMMAND)
+            .expect("apf commands")
+            .subscriber_builder()
+            .buffer_size(16)
+            .create()
+            .expect("apf command subscriber");
+        let _ = joints.update_connections();
+        let _ = commands.update_connections();
+        let mut frames: LatestFrameReader<u16> =
+            LatestFrameReader::new(&node, services::CAMERA_DEPTH).expect("camera frames");
+        let mut record = Record::default();
+        while !stop.load(Ordering::Relaxed) {
+            while let Ok(Some(sample)) = joints.receive() {
+                let js = *sample.payload();
+                js.validate().expect("a published joint state is valid");
+                record.joints.push(js);
+            }
+            while let Ok(Some(sample)) = commands.receive() {
+                let c = *sample.payload();
+                c.validate().expect("a published command is valid");
+                record.commands.push(c);
+            }
+            if frames.poll() {
+                let (h, _) = frames.latest().expect("frame");
+                record.frames.push((h.header.seq, h.header.stamp_ns));
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        record
+    })
+}
+
+/// A latest-joint-state reader of the instance (with its node).
+pub fn joint_reader(prefix: &str) -> (Node<ipc::Service>, LatestReader<JointState>) {
+    let node = node(prefix);
+    let reader = LatestReader::new(&node, services::ROBOT_JOINT_STATE).expect("joint states");
+    (node, reader)
+}

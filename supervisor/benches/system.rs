@@ -6,7 +6,8 @@
 //!   each cycle's start) minus the period;
 //! - camera stamp → command latency: for each obstacle frame, the first `apf/command`
 //!   computed from it, its stamp minus the camera's exposure stamp;
-//! - every process's cycle time (p50 / p99 / max of its last heartbeat window).
+//! - every process's cycle time (p50 / p99 / max of its last heartbeat window) and
+//!   resident memory.
 //!
 //! `cargo bench -p dapf --bench system`. Without `--bench` (as `cargo test --benches`
 //! runs it) it does nothing.
@@ -80,6 +81,18 @@ fn analyse(rate_hz: f64, record: &Record) {
     }
 }
 
+/// Resident set size of `pid`, kB (0 when it cannot be read).
+fn rss_kb(pid: i32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("VmRSS:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        })
+        .unwrap_or(0)
+}
+
 fn main() {
     if !std::env::args().any(|a| a == "--bench") {
         return;
@@ -101,6 +114,12 @@ fn main() {
         let begin = Instant::now();
         std::thread::sleep(Duration::from_secs(seconds));
         let status = it.status();
+        let rss: Vec<u64> = NAMES
+            .iter()
+            .map(|n| Instance::pid(&status, n))
+            .chain(status["supervisor"]["pid"].as_i64().map(|p| p as i32))
+            .map(rss_kb)
+            .collect();
         stop.store(true, Ordering::Relaxed);
         let record = rec.join().expect("recorder");
         let output = it.dapf(&["stop"]);
@@ -113,17 +132,23 @@ fn main() {
             record.frames.len()
         );
         analyse(rate_hz, &record);
-        for name in NAMES {
+        for (i, name) in NAMES.iter().enumerate() {
             let r = Instance::row(&status, name);
             let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+            let rss_kb = rss[i];
             println!(
-                "  {name:<13} cycle p50 {:>8.1} us  p99 {:>8.1} us  max {:>8.1} us  rate {:>6.1} Hz  misses {}",
+                "  {name:<13} cycle p50 {:>8.1} us  p99 {:>8.1} us  max {:>8.1} us  rate {:>6.1} Hz  misses {}  RSS {:.1} MB",
                 f("p50_cycle_us"),
                 f("p99_cycle_us"),
                 f("max_cycle_us"),
                 f("rate_hz"),
-                r["deadline_misses"]
+                r["deadline_misses"],
+                rss_kb as f64 / 1024.0
             );
         }
+        println!(
+            "  all processes with the supervisor: RSS {:.1} MB",
+            rss.iter().sum::<u64>() as f64 / 1024.0
+        );
     }
 }

@@ -2,7 +2,7 @@
 # (clang/libclang for bindgen-based -sys crates; pkg-config for native libraries;
 # libopencv-dev for the segmentation stage.)
 need=()
-for p in clang libclang-dev pkg-config libopencv-dev; do
+for p in clang libclang-dev pkg-config libopencv-dev fonts-dejavu-core; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || need+=("$p")
 done
 if [ ${#need[@]} -gt 0 ]; then

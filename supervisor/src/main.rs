@@ -5,6 +5,7 @@
 
 mod apf_eval;
 mod kin;
+mod scenario;
 mod supervise;
 
 use std::process::ExitCode;
@@ -40,6 +41,8 @@ enum Command {
     Supervise(supervise::cli::SuperviseArgs),
     /// APF controller tools: eval (one step per JSON scene).
     Apf(apf_eval::ApfArgs),
+    /// Runs an experiment of the thesis's chapter 8 in the lockstep simulator.
+    Scenario(scenario::ScenarioArgs),
 }
 
 fn main() -> ExitCode {
@@ -54,6 +57,7 @@ fn main() -> ExitCode {
         Command::Config(args) => supervise::cli::finish(supervise::cli::config(args)),
         Command::Supervise(args) => supervise::cli::finish(supervise::cli::supervise(args)),
         Command::Apf(args) => apf_eval::run(args),
+        Command::Scenario(args) => scenario::run(args),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,682 @@
+//! The metrics of one run ([`Metrics`], deterministic) and its step times ([`StepTimes`],
+//! wall-clock).
+
+use serde::{Deserialize, Serialize, Serializer};
+use thiserror::Error;
+
+use crate::trace::{Trace, N};
+
+/// Significant digits every float of `metrics.json` and `timing.json` is rounded to, so that
+/// the text is stable (the same trace gives the same bytes).
+pub const SIGNIFICANT_DIGITS: usize = 9;
+
+/// The limits a run is judged against: the `[scenario]` section of a scenario config.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Thresholds {
+    /// Separation below which the operator counts as too close (time below it is reported), m.
+    pub safety_distance_m: f64,
+    /// Separation below which a real robot's safety system would stop it, m.
+    pub stop_distance_m: f64,
+    /// |det J_TCP| below which a real robot would stop for a singularity.
+    pub det_j_tcp_min: f64,
+    /// A commanded joint speed above `velocity_limit_rad_s[j] · speed_margin` is a speed stop.
+    pub speed_margin: f64,
+}
+
+impl Default for Thresholds {
+    fn default() -> Self {
+        Self {
+            safety_distance_m: 0.1,
+            stop_distance_m: 0.05,
+            det_j_tcp_min: 1e-3,
+            speed_margin: 1.0,
+        }
+    }
+}
+
+/// Why [`Thresholds::validate`] refused a configuration.
+#[derive(Clone, Debug, PartialEq, Error)]
+#[non_exhaustive]
+pub enum ThresholdsError {
+    /// A value outside its range.
+    #[error("scenario.{key} = {value} outside {range}")]
+    OutOfRange {
+        /// The key within `[scenario]`.
+        key: &'static str,
+        /// The configured value.
+        value: f64,
+        /// The accepted range, as text.
+        range: &'static str,
+    },
+    /// The stop distance lies beyond the safety distance.
+    #[error(
+        "scenario.stop_distance_m = {stop_distance_m} exceeds scenario.safety_distance_m = \
+         {safety_distance_m}: a robot stops inside the safety zone, not before it"
+    )]
+    StopBeyondSafety {
+        /// The configured stop distance, m.
+        stop_distance_m: f64,
+        /// The configured safety distance, m.
+        safety_distance_m: f64,
+    },
+}
+
+impl Thresholds {
+    /// Checks every value; the error names the `scenario.<key>` and its value.
+    pub fn validate(&self) -> Result<(), ThresholdsError> {
+        let checks: [(&'static str, f64, bool, &'static str); 4] = [
+            (
+                "safety_distance_m",
+                self.safety_distance_m,
+                self.safety_distance_m > 0.0,
+                "(0, inf)",
+            ),
+            (
+                "stop_distance_m",
+                self.stop_distance_m,
+                self.stop_distance_m > 0.0,
+                "(0, inf)",
+            ),
+            (
+                "det_j_tcp_min",
+                self.det_j_tcp_min,
+                self.det_j_tcp_min >= 0.0,
+                "[0, inf)",
+            ),
+            (
+                "speed_margin",
+                self.speed_margin,
+                self.speed_margin > 0.0,
+                "(0, inf)",
+            ),
+        ];
+        for (key, value, ok, range) in checks {
+            if !(ok && value.is_finite()) {
+                return Err(ThresholdsError::OutOfRange { key, value, range });
+            }
+        }
+        if self.stop_distance_m > self.safety_distance_m {
+            return Err(ThresholdsError::StopBeyondSafety {
+                stop_distance_m: self.stop_distance_m,
+                safety_distance_m: self.safety_distance_m,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Protective stops a real robot would have made, counted as events: each entry into the
+/// condition (false → true from one sample to the next, or true in the first sample) is one.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct ProtectiveStops {
+    /// Entries into "any cause below holds". A sample with two causes is one event here, so
+    /// this is at most the sum of the causes.
+    pub events: u64,
+    /// Entries into: some commanded `|dq_cmd[j]| > velocity_limit_rad_s[j] · speed_margin`.
+    pub speed: u64,
+    /// Entries into: `|det J_TCP| < det_j_tcp_min`.
+    pub singularity: u64,
+    /// Entries into: `separation_m < stop_distance_m`.
+    pub proximity: u64,
+}
+
+/// What one run achieved. Serialised by [`Metrics::to_json`] in this field order; non-finite
+/// values (no obstacle: separation ∞; no samples) become `null`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Metrics {
+    /// Smallest ground-truth separation between the robot body and the obstacle, m
+    /// (∞ without an obstacle).
+    #[serde(serialize_with = "ser_f64")]
+    pub min_separation_m: f64,
+    /// Time with `separation_m < safety_distance_m`: samples below × driver period, s.
+    #[serde(serialize_with = "ser_f64")]
+    pub time_below_safety_s: f64,
+    /// Samples in which some joint position lies outside `[q_min, q_max]`.
+    pub joint_limit_violations: u64,
+    /// Smallest |det J_TCP| over the run.
+    #[serde(serialize_with = "ser_f64")]
+    pub min_abs_det_j_tcp: f64,
+    /// Smallest |f(q3)| (elbow factor, eq. 7.13) over the run.
+    #[serde(serialize_with = "ser_f64")]
+    pub min_abs_f_q3: f64,
+    /// Smallest |h(q2, q3)| (shoulder factor, eq. 7.14) over the run, m.
+    #[serde(serialize_with = "ser_f64")]
+    pub min_abs_h_q2q3: f64,
+    /// Smallest |g(q5)| (wrist factor, eq. 7.15) over the run.
+    #[serde(serialize_with = "ser_f64")]
+    pub min_abs_g_q5: f64,
+    /// Protective-stop events, with their causes.
+    pub protective_stops: ProtectiveStops,
+    /// Mean duration of a completed task loop, s: (time of the last `loop_index` increment −
+    /// time of the first sample) / loops completed; `None` (null) when no loop completed.
+    #[serde(serialize_with = "ser_opt_f64")]
+    pub task_time_s: Option<f64>,
+    /// Task loops completed: the sum of the `loop_index` increments.
+    pub loops_completed: u64,
+    /// Mean |q_ref − q| per joint, rad.
+    #[serde(serialize_with = "ser_f64_array")]
+    pub tracking_error_mean_rad: [f64; N],
+    /// Largest |q_ref − q| per joint, rad.
+    #[serde(serialize_with = "ser_f64_array")]
+    pub tracking_error_max_rad: [f64; N],
+    /// Samples × driver period, s.
+    #[serde(serialize_with = "ser_f64")]
+    pub duration_s: f64,
+}
+
+/// Rising-edge counter of one condition.
+#[derive(Default)]
+struct Edges {
+    active: bool,
+    count: u64,
+}
+
+impl Edges {
+    fn update(&mut self, now: bool) {
+        if now && !self.active {
+            self.count += 1;
+        }
+        self.active = now;
+    }
+}
+
+impl Metrics {
+    /// Computes the metrics of `trace` against `thresholds` (validated or not: the comparisons
+    /// are taken as written). The driver period is `1 / trace.meta.rate_hz`.
+    pub fn from_trace(trace: &Trace, thresholds: &Thresholds) -> Self {
+        let meta = &trace.meta;
+        let period_s = 1.0 / meta.rate_hz;
+        let mut min_separation_m = f64::INFINITY;
+        let mut below_safety = 0u64;
+        let mut joint_limit_violations = 0u64;
+        let mut min_abs = [f64::INFINITY; 4];
+        let (mut any, mut speed, mut singularity, mut proximity) = (
+            Edges::default(),
+            Edges::default(),
+            Edges::default(),
+            Edges::default(),
+        );
+        let mut err_sum = [0.0; N];
+        let mut err_max = [f64::NEG_INFINITY; N];
+        let mut loops_completed = 0u64;
+        let mut last_increment_t_s = None;
+        let first = trace.samples.first();
+        let mut loop_index = first.map_or(0, |s| s.loop_index);
+
+        for s in &trace.samples {
+            min_separation_m = min_separation_m.min(s.separation_m);
+            if s.separation_m < thresholds.safety_distance_m {
+                below_safety += 1;
+            }
+            if (0..N).any(|j| !(meta.q_min[j]..=meta.q_max[j]).contains(&s.q[j])) {
+                joint_limit_violations += 1;
+            }
+            for (m, v) in min_abs
+                .iter_mut()
+                .zip([s.det_j_tcp, s.f_q3, s.h_q2q3, s.g_q5])
+            {
+                *m = m.min(v.abs());
+            }
+
+            let too_fast = (0..N).any(|j| {
+                s.dq_cmd[j].abs() > meta.velocity_limit_rad_s[j] * thresholds.speed_margin
+            });
+            let singular = s.det_j_tcp.abs() < thresholds.det_j_tcp_min;
+            let too_close = s.separation_m < thresholds.stop_distance_m;
+            speed.update(too_fast);
+            singularity.update(singular);
+            proximity.update(too_close);
+            any.update(too_fast || singular || too_close);
+
+            for j in 0..N {
+                let e = (s.q_ref[j] - s.q[j]).abs();
+                err_sum[j] += e;
+                err_max[j] = err_max[j].max(e);
+            }
+
+            if s.loop_index > loop_index {
+                loops_completed += s.loop_index - loop_index;
+                last_increment_t_s = Some(s.t_s);
+            }
+            loop_index = s.loop_index;
+        }
+
+        let n = trace.samples.len() as f64;
+        let task_time_s = match (first, last_increment_t_s) {
+            (Some(first), Some(t)) => Some((t - first.t_s) / loops_completed as f64),
+            _ => None,
+        };
+        Self {
+            min_separation_m,
+            time_below_safety_s: below_safety as f64 * period_s,
+            joint_limit_violations,
+            min_abs_det_j_tcp: min_abs[0],
+            min_abs_f_q3: min_abs[1],
+            min_abs_h_q2q3: min_abs[2],
+            min_abs_g_q5: min_abs[3],
+            protective_stops: ProtectiveStops {
+                events: any.count,
+                speed: speed.count,
+                singularity: singularity.count,
+                proximity: proximity.count,
+            },
+            task_time_s,
+            loops_completed,
+            tracking_error_mean_rad: err_sum.map(|s| s / n),
+            tracking_error_max_rad: err_max,
+            duration_s: n * period_s,
+        }
+    }
+
+    /// `metrics.json`: pretty JSON in field order, floats rounded to [`SIGNIFICANT_DIGITS`],
+    /// non-finite as `null`, with a final newline. Identical metrics give identical bytes.
+    pub fn to_json(&self) -> Result<String, serde_json::Error> {
+        serde_json::to_string_pretty(self).map(|s| s + "\n")
+    }
+}
+
+/// Summary of one stage's wall-clock step times, µs (all `NaN`, serialised `null`, without
+/// samples).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct StepStats {
+    /// Steps timed.
+    pub count: u64,
+    /// Mean, µs.
+    #[serde(serialize_with = "ser_f64")]
+    pub mean_us: f64,
+    /// Median (mean of the two middle values for an even count), µs.
+    #[serde(serialize_with = "ser_f64")]
+    pub median_us: f64,
+    /// 99th percentile (nearest rank: the ⌈0.99·count⌉-th smallest), µs.
+    #[serde(serialize_with = "ser_f64")]
+    pub p99_us: f64,
+    /// Smallest, µs.
+    #[serde(serialize_with = "ser_f64")]
+    pub min_us: f64,
+    /// Largest, µs.
+    #[serde(serialize_with = "ser_f64")]
+    pub max_us: f64,
+    /// Population standard deviation, µs.
+    #[serde(serialize_with = "ser_f64")]
+    pub std_us: f64,
+}
+
+impl StepStats {
+    /// Statistics of step times given in ns.
+    pub fn from_ns(step_ns: &[u64]) -> Self {
+        let mut sorted = step_ns.to_vec();
+        sorted.sort_unstable();
+        let us = |ns: u64| ns as f64 * 1e-3;
+        let n = sorted.len();
+        if n == 0 {
+            return Self {
+                count: 0,
+                mean_us: f64::NAN,
+                median_us: f64::NAN,
+                p99_us: f64::NAN,
+                min_us: f64::NAN,
+                max_us: f64::NAN,
+                std_us: f64::NAN,
+            };
+        }
+        let mean_us = sorted.iter().map(|&v| us(v)).sum::<f64>() / n as f64;
+        let var = sorted
+            .iter()
+            .map(|&v| (us(v) - mean_us).powi(2))
+            .sum::<f64>()
+            / n as f64;
+        let median_us = if n % 2 == 1 {
+            us(sorted[n / 2])
+        } else {
+            0.5 * (us(sorted[n / 2 - 1]) + us(sorted[n / 2]))
+        };
+        // Nearest rank, in integers: ⌈99·n/100⌉ ≥ 1.
+        let rank = (99 * n).div_ceil(100);
+        Self {
+            count: n as u64,
+            mean_us,
+            median_us,
+            p99_us: us(sorted[rank - 1]),
+            min_us: us(sorted[0]),
+            max_us: us(sorted[n - 1]),
+            std_us: var.sqrt(),
+        }
+    }
+}
+
+/// Wall-clock step times of a run (`timing.json`): never deterministic.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct StepTimes {
+    /// The APF stage (the thesis's "component").
+    pub apf: StepStats,
+    /// The driver core (the thesis's "controller").
+    pub driver: StepStats,
+}
+
+impl StepTimes {
+    /// From `trace.apf_step_ns` and `trace.driver_step_ns`.
+    pub fn from_trace(trace: &Trace) -> Self {
+        Self {
+            apf: StepStats::from_ns(&trace.apf_step_ns),
+            driver: StepStats::from_ns(&trace.driver_step_ns),
+        }
+    }
+
+    /// `timing.json`: pretty JSON like [`Metrics::to_json`].
+    pub fn to_json(&self) -> Result<String, serde_json::Error> {
+        serde_json::to_string_pretty(self).map(|s| s + "\n")
+    }
+}
+
+/// `x` rounded to [`SIGNIFICANT_DIGITS`]; `None` when not finite. −0 becomes 0.
+pub(crate) fn round_sig(x: f64) -> Option<f64> {
+    if !x.is_finite() {
+        return None;
+    }
+    if x == 0.0 {
+        return Some(0.0);
+    }
+    let text = format!("{:.*e}", SIGNIFICANT_DIGITS - 1, x);
+    Some(text.parse().unwrap_or(x))
+}
+
+fn ser_f64<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+    match round_sig(*x) {
+        Some(v) => s.serialize_f64(v),
+        None => s.serialize_none(),
+    }
+}
+
+fn ser_opt_f64<S: Serializer>(x: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+    match x.and_then(round_sig) {
+        Some(v) => s.serialize_f64(v),
+        None => s.serialize_none(),
+    }
+}
+
+fn ser_f64_array<S: Serializer>(x: &[f64; N], s: S) -> Result<S::Ok, S::Error> {
+    s.collect_seq(x.iter().map(|&v| round_sig(v)))
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::trace::{Mode, RunMeta, Sample};
+
+    /// A 100 Hz trace of `n` samples at rest at q = 0, well inside every limit.
+    pub(crate) fn trace(n: usize) -> Trace {
+        let sample = Sample {
+            t_s: 0.0,
+            q: [0.0; N],
+            dq: [0.0; N],
+            q_ref: [0.0; N],
+            dq_cmd: [0.0; N],
+            dq_rep: [0.0; N],
+            tcp: [0.5, 0.2, 0.4],
+            obstacle: None,
+            separation_m: f64::INFINITY,
+            det_j_tcp: 0.5,
+            f_q3: 0.8,
+            h_q2q3: 0.3,
+            g_q5: 0.9,
+            f_act: 0.0,
+            repelling: false,
+            scene_unknown: false,
+            mode: Mode::Tracking,
+            loop_index: 0,
+            waypoint: 0,
+        };
+        Trace {
+            meta: RunMeta {
+                scenario: "test/variant".into(),
+                controller: "dapf".into(),
+                seed: 7,
+                rate_hz: 100.0,
+                q_min: [-6.0; N],
+                q_max: [6.0; N],
+                velocity_limit_rad_s: [2.0, 2.0, 3.0, 3.0, 3.0, 3.0],
+            },
+            samples: (0..n)
+                .map(|k| {
+                    let mut s = sample;
+                    s.t_s = 1.0 + k as f64 * 0.01;
+                    s
+                })
+                .collect(),
+            apf_step_ns: vec![],
+            driver_step_ns: vec![],
+        }
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() <= 1e-12 * (1.0 + b.abs())
+    }
+
+    #[test]
+    fn separation_minimum_and_time_below_safety() {
+        let mut t = trace(50);
+        // An obstacle approaches to 0.055 m at sample 30 and leaves again.
+        for (k, s) in t.samples.iter_mut().enumerate() {
+            s.separation_m = 0.055 + 0.01 * (k as f64 - 30.0).abs();
+            s.obstacle = Some([0.8, 0.0, 0.4]);
+        }
+        let m = Metrics::from_trace(&t, &Thresholds::default());
+        assert!(close(m.min_separation_m, 0.055), "{}", m.min_separation_m);
+        // Below 0.1 m: |k − 30| ≤ 4 → k = 26..=34, 9 samples of 10 ms.
+        assert!(
+            close(m.time_below_safety_s, 0.09),
+            "{}",
+            m.time_below_safety_s
+        );
+        assert!(close(m.duration_s, 0.5));
+        // 0.055 m is above the 0.05 m stop distance: no proximity stop.
+        assert_eq!(m.protective_stops, ProtectiveStops::default());
+    }
+
+    #[test]
+    fn protective_stops_count_one_event_per_entry() {
+        let mut t = trace(40);
+        for (k, s) in t.samples.iter_mut().enumerate() {
+            // Proximity: two separate entries (k 5..8 and 20..22).
+            if (5..8).contains(&k) || (20..22).contains(&k) {
+                s.separation_m = 0.02;
+            }
+            // Speed: joint 2 limit is 3 rad/s; k 6..10 overlap the first proximity entry.
+            if (6..10).contains(&k) {
+                s.dq_cmd[2] = -3.5;
+            }
+            // Singularity: from the first sample on (an entry too), and once more at k 30.
+            if k < 2 || k == 30 {
+                s.det_j_tcp = -1e-4;
+            }
+        }
+        let m = Metrics::from_trace(&t, &Thresholds::default());
+        assert_eq!(
+            m.protective_stops,
+            ProtectiveStops {
+                // Union intervals: 0..2, 5..10, 20..22, 30.
+                events: 4,
+                speed: 1,
+                singularity: 2,
+                proximity: 2,
+            }
+        );
+        assert!(close(m.min_abs_det_j_tcp, 1e-4));
+        // A speed margin of 1.2 tolerates 3.5 < 3·1.2.
+        let lenient = Thresholds {
+            speed_margin: 1.2,
+            ..Thresholds::default()
+        };
+        let m = Metrics::from_trace(&t, &lenient);
+        assert_eq!(m.protective_stops.speed, 0);
+        assert_eq!(m.protective_stops.events, 4);
+    }
+
+    #[test]
+    fn tracking_error_mean_and_max_per_joint() {
+        let mut t = trace(4);
+        for (k, s) in t.samples.iter_mut().enumerate() {
+            s.q_ref[1] = 0.1 * k as f64; // errors 0, 0.1, 0.2, 0.3
+            s.q[4] = 0.25;
+            s.q_ref[4] = if k == 2 { -0.25 } else { 0.25 }; // errors 0, 0, 0.5, 0
+        }
+        let m = Metrics::from_trace(&t, &Thresholds::default());
+        assert!(close(m.tracking_error_mean_rad[1], 0.15));
+        assert!(close(m.tracking_error_max_rad[1], 0.3));
+        assert!(close(m.tracking_error_mean_rad[4], 0.125));
+        assert!(close(m.tracking_error_max_rad[4], 0.5));
+        for j in [0, 2, 3, 5] {
+            assert_eq!(m.tracking_error_mean_rad[j], 0.0);
+            assert_eq!(m.tracking_error_max_rad[j], 0.0);
+        }
+    }
+
+    #[test]
+    fn joint_limit_violations_count_samples() {
+        let mut t = trace(10);
+        t.samples[2].q[0] = 6.1; // above q_max
+        t.samples[3].q[5] = -6.5; // below q_min
+        t.samples[3].q[1] = 7.0; // same sample: still one
+        t.samples[4].q[3] = 6.0; // on the limit: allowed
+        let m = Metrics::from_trace(&t, &Thresholds::default());
+        assert_eq!(m.joint_limit_violations, 2);
+    }
+
+    #[test]
+    fn task_time_from_loop_increments() {
+        let mut t = trace(500); // t = 1.00 … 5.99 s
+        for s in &mut t.samples {
+            let k = ((s.t_s - 1.0) * 100.0).round() as u64;
+            s.loop_index = k / 120;
+        }
+        let m = Metrics::from_trace(&t, &Thresholds::default());
+        // Increments at k = 120, 240, 360, 480: four loops of 1.2 s each.
+        assert_eq!(m.loops_completed, 4);
+        assert!(close(m.task_time_s.unwrap(), 1.2), "{:?}", m.task_time_s);
+
+        let none = Metrics::from_trace(&trace(50), &Thresholds::default());
+        assert_eq!(none.loops_completed, 0);
+        assert_eq!(none.task_time_s, None);
+        assert!(none.to_json().unwrap().contains("\"task_time_s\": null"));
+    }
+
+    #[test]
+    fn same_trace_same_bytes() {
+        let mut t = trace(300);
+        for (k, s) in t.samples.iter_mut().enumerate() {
+            let x = k as f64 * 0.01;
+            s.q[0] = x.sin() / 3.0;
+            s.q_ref[0] = (x + 0.05).sin() / 3.0;
+            s.separation_m = 0.2 + 0.1 * (x * 1.7).cos();
+            s.det_j_tcp = 0.1 * (x * 0.7).cos();
+            s.loop_index = k as u64 / 70;
+        }
+        let th = Thresholds::default();
+        let a = Metrics::from_trace(&t, &th).to_json().unwrap();
+        let b = Metrics::from_trace(&t.clone(), &th).to_json().unwrap();
+        assert_eq!(a, b);
+        // Fixed field order.
+        let keys: Vec<usize> = [
+            "min_separation_m",
+            "time_below_safety_s",
+            "joint_limit_violations",
+            "min_abs_det_j_tcp",
+            "protective_stops",
+            "task_time_s",
+            "tracking_error_max_rad",
+            "duration_s",
+        ]
+        .iter()
+        .map(|k| a.find(&format!("\"{k}\"")).unwrap())
+        .collect();
+        assert!(keys.windows(2).all(|w| w[0] < w[1]), "{a}");
+    }
+
+    #[test]
+    fn floats_are_rounded_to_nine_significant_digits() {
+        assert_eq!(round_sig(0.1 + 0.2), Some(0.3));
+        assert_eq!(round_sig(1.0 / 3.0), Some(0.333333333));
+        assert_eq!(round_sig(-123456.789012), Some(-123456.789));
+        assert_eq!(round_sig(-0.0).map(f64::to_bits), Some(0.0f64.to_bits()));
+        assert_eq!(round_sig(f64::NAN), None);
+    }
+
+    #[test]
+    fn non_finite_values_serialise_as_null() {
+        // No obstacle: separation ∞ → null.
+        let mut t = trace(10);
+        t.samples[3].q[2] = f64::NAN;
+        t.samples[3].q_ref[2] = 0.0;
+        let m = Metrics::from_trace(&t, &Thresholds::default());
+        assert_eq!(m.min_separation_m, f64::INFINITY);
+        let json = m.to_json().unwrap();
+        assert!(json.contains("\"min_separation_m\": null"), "{json}");
+        // A NaN joint position is a limit violation (outside every range).
+        assert_eq!(m.joint_limit_violations, 1);
+        // An empty trace: mean of nothing is NaN → null.
+        let empty = Metrics::from_trace(&trace(0), &Thresholds::default());
+        let v: serde_json::Value = serde_json::from_str(&empty.to_json().unwrap()).unwrap();
+        assert!(v["min_abs_det_j_tcp"].is_null());
+        assert!(v["tracking_error_mean_rad"][0].is_null());
+        assert!(v["tracking_error_max_rad"][5].is_null());
+        assert_eq!(v["duration_s"], 0.0);
+        let timing = StepTimes::from_trace(&trace(0)).to_json().unwrap();
+        let v: serde_json::Value = serde_json::from_str(&timing).unwrap();
+        assert_eq!(v["apf"]["count"], 0);
+        assert!(v["apf"]["mean_us"].is_null());
+    }
+
+    #[test]
+    fn step_statistics() {
+        // 1..=100 µs.
+        let ns: Vec<u64> = (1..=100).rev().map(|k| k * 1000).collect();
+        let s = StepStats::from_ns(&ns);
+        assert_eq!(s.count, 100);
+        assert!(close(s.mean_us, 50.5));
+        assert!(close(s.median_us, 50.5));
+        assert!(close(s.p99_us, 99.0));
+        assert!(close(s.min_us, 1.0));
+        assert!(close(s.max_us, 100.0));
+        // Population std of 1..=100: sqrt((100² − 1)/12).
+        assert!(close(s.std_us, ((100.0f64 * 100.0 - 1.0) / 12.0).sqrt()));
+        let odd = StepStats::from_ns(&[3000, 1000, 2000]);
+        assert!(close(odd.median_us, 2.0));
+        assert!(close(odd.p99_us, 3.0));
+    }
+
+    #[test]
+    fn thresholds_validate_names_the_key() {
+        assert_eq!(Thresholds::default().validate(), Ok(()));
+        let bad = Thresholds {
+            stop_distance_m: -0.01,
+            ..Thresholds::default()
+        };
+        let e = bad.validate().unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "scenario.stop_distance_m = -0.01 outside (0, inf)"
+        );
+        let bad = Thresholds {
+            speed_margin: f64::NAN,
+            ..Thresholds::default()
+        };
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .starts_with("scenario.speed_margin = NaN"));
+        let bad = Thresholds {
+            stop_distance_m: 0.2,
+            ..Thresholds::default()
+        };
+        assert!(matches!(
+            bad.validate(),
+            Err(ThresholdsError::StopBeyondSafety { .. })
+        ));
+        let parsed: Thresholds = serde_json::from_str(r#"{"safety_distance_m": 0.2}"#).unwrap();
+        assert_eq!(parsed.safety_distance_m, 0.2);
+        assert_eq!(parsed.stop_distance_m, 0.05);
+        assert!(serde_json::from_str::<Thresholds>(r#"{"safety": 0.2}"#).is_err());
+    }
+}

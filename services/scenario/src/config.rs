@@ -1,0 +1,299 @@
+//! The configuration of a scenario run: the stage sections of a dapf configuration file
+//! (`[robot]`, `[camera]`, `[segmentation]`, `[apf]`, `[driver]`, `[task]`), each parsed by
+//! its stage's own schema, plus the `[scenario]` section of the runner itself.
+
+use std::path::Path;
+
+use dapf_apf::ApfSection;
+use dapf_camera::{CameraConfig, SourceKind};
+use dapf_driver::{DriverConfig, TaskConfig};
+use dapf_processes::RobotSection;
+use dapf_report::Thresholds;
+use dapf_segmentation::SegmentationConfig;
+use serde::de::DeserializeOwned;
+use toml::{Table, Value};
+
+/// Largest `scenario.perception_delay_frames`.
+pub const MAX_PERCEPTION_DELAY_FRAMES: u32 = 16;
+
+/// The `[scenario]` section: the runner's own keys and, beside them, the metric
+/// thresholds (dapf-report's [`Thresholds`]: `safety_distance_m`, `stop_distance_m`,
+/// `det_j_tcp_min`, `speed_margin`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScenarioSection {
+    /// Camera frames between a frame's segmentation and its arrival at the APF
+    /// (`update_frame`), in `0..=16`. Default 0: the frame is taken in right after it is
+    /// segmented.
+    pub perception_delay_frames: u32,
+    /// Number of seeded obstacle paths of the `random` scenario, `1..=10000`. Default 100.
+    pub random_runs: u32,
+    /// Length of each `random` run, s, in `[1, 600]`. Default 6.
+    pub random_duration_s: f64,
+    /// What the metrics judge a run against.
+    pub thresholds: Thresholds,
+}
+
+/// The runner's keys of `[scenario]`; every other key is a threshold.
+const RUNNER_KEYS: [&str; 3] = [
+    "perception_delay_frames",
+    "random_runs",
+    "random_duration_s",
+];
+
+impl Default for ScenarioSection {
+    fn default() -> Self {
+        Self {
+            perception_delay_frames: 0,
+            random_runs: 100,
+            random_duration_s: 6.0,
+            thresholds: Thresholds::default(),
+        }
+    }
+}
+
+impl ScenarioSection {
+    /// The section from its TOML table: the runner's keys, every other key a threshold.
+    ///
+    /// # Errors
+    /// [`ScenarioConfigError::Section`] for a wrong type or an unknown key.
+    pub fn from_table(table: &Table) -> Result<Self, ScenarioConfigError> {
+        fn value<T: DeserializeOwned>(key: &str, v: &Value) -> Result<T, ScenarioConfigError> {
+            v.clone()
+                .try_into()
+                .map_err(|e: toml::de::Error| ScenarioConfigError::Section {
+                    section: "scenario",
+                    reason: format!("{key}: {}", e.message()),
+                })
+        }
+        let mut s = Self::default();
+        let mut rest = Table::new();
+        for (key, v) in table {
+            match key.as_str() {
+                "perception_delay_frames" => s.perception_delay_frames = value(key, v)?,
+                "random_runs" => s.random_runs = value(key, v)?,
+                "random_duration_s" => s.random_duration_s = value(key, v)?,
+                _ => {
+                    rest.insert(key.clone(), v.clone());
+                }
+            }
+        }
+        s.thresholds = Value::Table(rest)
+            .try_into()
+            .map_err(|e: toml::de::Error| ScenarioConfigError::Section {
+                section: "scenario",
+                reason: format!(
+                    "{} (keys: {}, and the thresholds)",
+                    e.message(),
+                    RUNNER_KEYS.join(", ")
+                ),
+            })?;
+        Ok(s)
+    }
+}
+
+/// Why a scenario configuration cannot be used.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ScenarioConfigError {
+    /// The file could not be read or is not a valid dapf configuration.
+    #[error(transparent)]
+    File(#[from] dapf_config::ConfigError),
+    /// A section does not fit its stage's schema.
+    #[error("[{section}]: {reason}")]
+    Section {
+        /// The section, e.g. `camera`.
+        section: &'static str,
+        /// What is wrong, with the key.
+        reason: String,
+    },
+    /// A value is out of range; the message names the `section.key`.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// Every section a run needs, typed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StageConfigs {
+    /// `[robot]` (a relative URDF path is already resolved against the file).
+    pub robot: RobotSection,
+    /// `[camera]`: the simulated scene (must be `source = "sim"`).
+    pub camera: CameraConfig,
+    /// `[segmentation]`.
+    pub segmentation: SegmentationConfig,
+    /// `[apf]`.
+    pub apf: ApfSection,
+    /// `[driver]`.
+    pub driver: DriverConfig,
+    /// `[task]`.
+    pub task: TaskConfig,
+    /// `[scenario]`.
+    pub scenario: ScenarioSection,
+}
+
+fn section<T: DeserializeOwned + Default>(
+    cfg: &dapf_config::Config,
+    name: &'static str,
+) -> Result<T, ScenarioConfigError> {
+    match cfg.sections.get(name) {
+        None => Ok(T::default()),
+        Some(table) => {
+            table
+                .clone()
+                .try_into()
+                .map_err(|e: toml::de::Error| ScenarioConfigError::Section {
+                    section: name,
+                    reason: e.message().to_owned(),
+                })
+        }
+    }
+}
+
+impl StageConfigs {
+    /// The sections of the configuration file at `path`, validated.
+    ///
+    /// # Errors
+    /// [`ScenarioConfigError`] naming the file, section or key at fault.
+    pub fn load(path: &Path) -> Result<Self, ScenarioConfigError> {
+        let cfg = dapf_config::Config::load(path)?;
+        let mut stages = Self::from_config(&cfg)?;
+        if let Some(urdf) = &stages.robot.urdf {
+            stages.robot.urdf = Some(dapf_config::Config::resolve(path, urdf));
+        }
+        stages.validate()?;
+        Ok(stages)
+    }
+
+    /// The sections of a parsed configuration (defaults for missing ones), not validated.
+    ///
+    /// # Errors
+    /// [`ScenarioConfigError::Section`] when a section does not fit its schema.
+    pub fn from_config(cfg: &dapf_config::Config) -> Result<Self, ScenarioConfigError> {
+        Ok(Self {
+            robot: section(cfg, "robot")?,
+            camera: section(cfg, "camera")?,
+            segmentation: section(cfg, "segmentation")?,
+            apf: section(cfg, "apf")?,
+            driver: section(cfg, "driver")?,
+            task: section(cfg, "task")?,
+            scenario: match cfg.sections.get("scenario") {
+                Some(table) => ScenarioSection::from_table(table)?,
+                None => ScenarioSection::default(),
+            },
+        })
+    }
+
+    /// Checks every section with its stage's `validate` (the task's IK and the robot
+    /// model are checked when a run is built).
+    ///
+    /// # Errors
+    /// [`ScenarioConfigError::Invalid`] naming the first bad `section.key` and its value.
+    pub fn validate(&self) -> Result<(), ScenarioConfigError> {
+        let invalid = |e: &dyn std::fmt::Display| ScenarioConfigError::Invalid(e.to_string());
+        self.camera.validate().map_err(|e| invalid(&e))?;
+        if self.camera.source != SourceKind::Sim {
+            return Err(ScenarioConfigError::Invalid(
+                "camera.source = \"replay\": scenarios render their own scene, use \"sim\"".into(),
+            ));
+        }
+        self.segmentation.validate().map_err(|e| invalid(&e))?;
+        self.apf.validate(6).map_err(|e| {
+            ScenarioConfigError::Invalid(format!("apf.{} = {}: {}", e.key, e.value, e.allowed))
+        })?;
+        self.driver.validate().map_err(|e| invalid(&e))?;
+        self.task.validate().map_err(|e| invalid(&e))?;
+        self.scenario.validate()
+    }
+}
+
+impl ScenarioSection {
+    /// Checks the runner's keys and the thresholds.
+    ///
+    /// # Errors
+    /// [`ScenarioConfigError::Invalid`] naming the `scenario.<key>` and its value.
+    pub fn validate(&self) -> Result<(), ScenarioConfigError> {
+        if self.perception_delay_frames > MAX_PERCEPTION_DELAY_FRAMES {
+            return Err(ScenarioConfigError::Invalid(format!(
+                "scenario.perception_delay_frames = {} outside [0, {MAX_PERCEPTION_DELAY_FRAMES}]",
+                self.perception_delay_frames
+            )));
+        }
+        if !(1..=10_000).contains(&self.random_runs) {
+            return Err(ScenarioConfigError::Invalid(format!(
+                "scenario.random_runs = {} outside [1, 10000]",
+                self.random_runs
+            )));
+        }
+        if !(1.0..=600.0).contains(&self.random_duration_s) {
+            return Err(ScenarioConfigError::Invalid(format!(
+                "scenario.random_duration_s = {} outside [1, 600]",
+                self.random_duration_s
+            )));
+        }
+        self.thresholds
+            .validate()
+            .map_err(|e| ScenarioConfigError::Invalid(e.to_string()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<ScenarioSection, ScenarioConfigError> {
+        let table: Table = text.parse().unwrap();
+        ScenarioSection::from_table(&table)
+    }
+
+    #[test]
+    fn scenario_section_splits_runner_keys_from_thresholds() {
+        let s = parse("perception_delay_frames = 2\nsafety_distance_m = 0.2\n").unwrap();
+        assert_eq!(s.perception_delay_frames, 2);
+        assert_eq!(s.random_runs, 100);
+        assert_eq!(s.thresholds.safety_distance_m, 0.2);
+        assert_eq!(
+            s.thresholds.stop_distance_m,
+            Thresholds::default().stop_distance_m
+        );
+        s.validate().unwrap();
+        assert_eq!(parse("").unwrap(), ScenarioSection::default());
+    }
+
+    #[test]
+    fn scenario_errors_name_the_key() {
+        let err = parse("random_runs = \"many\"\n").unwrap_err().to_string();
+        assert!(
+            err.contains("[scenario]") && err.contains("random_runs"),
+            "{err}"
+        );
+        let err = parse("colour = 1\n").unwrap_err().to_string();
+        assert!(err.contains("colour"), "{err}");
+        for (text, key) in [
+            (
+                "perception_delay_frames = 17",
+                "scenario.perception_delay_frames = 17",
+            ),
+            ("random_runs = 0", "scenario.random_runs = 0"),
+            (
+                "random_duration_s = 0.5",
+                "scenario.random_duration_s = 0.5",
+            ),
+        ] {
+            let err = parse(text).unwrap().validate().unwrap_err().to_string();
+            assert!(err.contains(key), "{text}: {err}");
+        }
+    }
+
+    #[test]
+    fn stage_sections_are_checked_by_their_schemas() {
+        let cfg = dapf_config::Config::parse("[camera]\nrate_hz = 100.0\n", "t.toml").unwrap();
+        let err = StageConfigs::from_config(&cfg)
+            .unwrap()
+            .validate()
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("camera.rate_hz = 100"), "{err}");
+        let cfg = dapf_config::Config::parse("[driver]\nrate = 1\n", "t.toml").unwrap();
+        let err = StageConfigs::from_config(&cfg).unwrap_err().to_string();
+        assert!(err.contains("[driver]") && err.contains("rate"), "{err}");
+    }
+}

@@ -1,0 +1,515 @@
+//! The lockstep runner: the pipeline's pure stages in one process on a simulated clock.
+//!
+//! Every driver period (`driver.rate_hz`), at scenario clock `t_ns` (starting at
+//! [`START_NS`]), as the `dapf-driver` and `dapf-apf` processes do it:
+//!
+//! 1. [`SimBackend::read`] → measured `q`, `q̇`;
+//! 2. when due (`apf.rate_hz`), [`ApfStage::step`] on the latest obstacle frame and that
+//!    joint state; its output becomes the driver's [`ApfTerms`], stamped `t_ns`;
+//! 3. [`DriverCore::step`] on the task;
+//! 4. [`SimBackend::write`] of the command; the measured state is the latest joint state.
+//!
+//! Then every camera period (`camera.rate_hz`) that has come due, as `dapf-camera` and
+//! `dapf-segmentation` do it: [`SimCamera::step`] at scenario time `frame index / rate`
+//! with the robot at the latest joint state, [`Segmenter::step`] with the
+//! [`RobotBody`] at that joint state, and, `scenario.perception_delay_frames` camera
+//! periods later, [`ApfStage::update_frame`]. Frames pass through the same frame headers
+//! the processes send ([`dapf_processes::frame_header`],
+//! [`dapf_processes::camera_from_header`]), so the APF sees exactly what it would see over
+//! iceoryx2.
+//!
+//! Departures from the live system, all deterministic: no IPC latency (the APF acts on the
+//! joint state of the same cycle; the live APF sees it up to one period later), and no
+//! scheduling jitter. Each cycle is recorded as a [`Sample`] with ground truth the
+//! processes cannot see: the surface separation between the robot body and the operator
+//! ([`dapf_scene::min_separation`]), det of the TCP Jacobian and the singular factors.
+//! Only the wall-clock step times ([`std::time::Instant`] around the APF and driver steps)
+//! differ between two runs of the same configuration.
+
+use std::time::Instant;
+
+use dapf_apf::{ApfOutput, ApfStage, FrameStamp};
+use dapf_camera::{FrameOut, Operator, SimCamera};
+use dapf_depth_space::DepthImage;
+use dapf_driver::{
+    ApfTerms, DriveMode, DriverCore, DriverInput, DriverOutput, HardwareBackend, RobotCommand,
+    RobotState, SimBackend, Task,
+};
+use dapf_ipc_types::{FrameEncoding, FrameHeader, SampleHeader};
+use dapf_kinematics::{forward_kinematics, tcp_jacobian, DecoupledModel, Model, Workspace};
+use dapf_processes::{camera_from_header, frame_header, period_ns};
+use dapf_report::{Mode, RunMeta, Sample, Trace};
+use dapf_scene::{min_separation, RobotBody};
+use dapf_segmentation::{SegmentInput, SegmentOutput, Segmenter};
+use nalgebra::Matrix6;
+
+use crate::config::StageConfigs;
+
+/// Scenario clock at the first cycle, ns (1 s: stamps of 0 never occur).
+pub const START_NS: u64 = 1_000_000_000;
+
+/// One run to do: what, with which configuration, for how long.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunSpec {
+    /// `scenario/variant`, e.g. `holding/pivoting-off`.
+    pub name: String,
+    /// The seed (already applied to the configuration's noise and paths).
+    pub seed: u64,
+    /// Scenario time simulated, s.
+    pub duration_s: f64,
+    /// The stage configurations of the run.
+    pub stages: StageConfigs,
+}
+
+/// Why a [`Runner`] could not be built.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RunnerBuildError {
+    /// The configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] crate::config::ScenarioConfigError),
+    /// The robot model could not be loaded (`robot.model` / `robot.urdf`).
+    #[error("{0}")]
+    Robot(String),
+    /// A stage refused its configuration.
+    #[error("{stage}: {reason}")]
+    Stage {
+        /// `camera`, `segmentation`, `apf`, `task`, `driver` or `driver.sim`.
+        stage: &'static str,
+        /// The stage's error, naming the key.
+        reason: String,
+    },
+    /// `duration_s` is not a positive finite number of at most a day.
+    #[error("duration_s = {0} must be in (0, 86400]")]
+    Duration(f64),
+}
+
+/// Why a cycle failed (the run stops there).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RunnerStepError {
+    /// A stage step returned an error.
+    #[error("t = {t_s:.3} s: {stage}: {reason}")]
+    Stage {
+        /// Scenario time, s.
+        t_s: f64,
+        /// The stage.
+        stage: &'static str,
+        /// Its error.
+        reason: String,
+    },
+}
+
+/// A frame between the segmentation and the APF: header and obstacle depth.
+struct ObstacleFrame {
+    header: FrameHeader,
+    depth: Vec<u16>,
+    valid: bool,
+}
+
+/// The composed pipeline of one run. Allocates in [`Runner::new`] (and the trace grows
+/// by one sample per cycle); the stage steps allocate nothing.
+pub struct Runner {
+    meta: RunMeta,
+    cycles: u64,
+    cycle: u64,
+    // Periods and clock.
+    driver_period_ns: u64,
+    apf_period_ns: u64,
+    camera_period_ns: u64,
+    dt_s: f64,
+    camera_rate_hz: f64,
+    next_apf_ns: u64,
+    frame_index: u64,
+    // Stages.
+    stages: StageConfigs,
+    task: Task,
+    core: DriverCore,
+    backend: SimBackend,
+    apf: ApfStage,
+    camera: SimCamera,
+    segmenter: Segmenter,
+    segmentation_body: RobotBody,
+    // Buffers ("shared memory").
+    state: RobotState,
+    driver_out: DriverOutput,
+    apf_out: ApfOutput,
+    apf_terms: Option<ApfTerms>,
+    joint_state: Option<RobotState>,
+    depth: Vec<u16>,
+    color: Vec<u8>,
+    workpieces: Vec<u16>,
+    delayed: Vec<ObstacleFrame>,
+    segmented: u64,
+    // Ground truth.
+    model: Model,
+    ws: Workspace,
+    decoupled: DecoupledModel,
+    truth_body: RobotBody,
+    truth_operator: Operator,
+    trace: Trace,
+}
+
+fn stage_err(stage: &'static str) -> impl Fn(&dyn std::fmt::Display) -> RunnerBuildError {
+    move |e| RunnerBuildError::Stage {
+        stage,
+        reason: e.to_string(),
+    }
+}
+
+impl Runner {
+    /// Builds every stage of `spec` (as the processes' `main`s do) at the task's home.
+    ///
+    /// # Errors
+    /// [`RunnerBuildError`] naming the stage and key that refused the configuration.
+    pub fn new(spec: &RunSpec) -> Result<Self, RunnerBuildError> {
+        let s = &spec.stages;
+        s.validate()?;
+        if !(spec.duration_s > 0.0 && spec.duration_s <= 86_400.0) {
+            return Err(RunnerBuildError::Duration(spec.duration_s));
+        }
+        let model = dapf_processes::load_model(&s.robot, None)
+            .map_err(|e| RunnerBuildError::Robot(format!("{e:#}")))?;
+        let task = Task::new(&model, &s.task, &s.driver).map_err(|e| stage_err("task")(&e))?;
+        let mut backend =
+            SimBackend::new(&s.driver.sim, s.task.home).map_err(|e| stage_err("driver")(&e))?;
+        backend
+            .configure()
+            .map_err(|e| stage_err("driver.sim")(&e))?;
+        backend
+            .activate()
+            .map_err(|e| stage_err("driver.sim")(&e))?;
+        let mut state = RobotState::default();
+        backend
+            .read(0, 0.0, &mut state)
+            .map_err(|e| stage_err("driver.sim")(&e))?;
+        let core =
+            DriverCore::new(&s.driver, &task, state.q).map_err(|e| stage_err("driver")(&e))?;
+        let (w, h) = (s.camera.width, s.camera.height);
+        let apf = ApfStage::new(model.clone(), w, h).map_err(|e| stage_err("apf")(&e))?;
+        let camera = SimCamera::new(&s.camera, &model).map_err(|e| stage_err("camera")(&e))?;
+        let segmenter =
+            Segmenter::new(&s.segmentation, w, h).map_err(|e| stage_err("segmentation")(&e))?;
+        let body_cfg = s.camera.robot.body();
+        let segmentation_body =
+            RobotBody::new(&model, &body_cfg).map_err(|e| stage_err("camera")(&e))?;
+        let truth_body = RobotBody::new(&model, &body_cfg).map_err(|e| stage_err("camera")(&e))?;
+        let truth_operator =
+            Operator::new(&s.camera.operator).map_err(|e| stage_err("camera")(&e))?;
+        let decoupled = DecoupledModel::new(&model).map_err(|e| stage_err("robot")(&e))?;
+        let pixels = s.camera.pixels();
+        let delay = s.scenario.perception_delay_frames as usize;
+        let delayed = (0..=delay)
+            .map(|_| ObstacleFrame {
+                header: frame_header(
+                    camera.camera(),
+                    SampleHeader::origin(1, START_NS),
+                    FrameEncoding::Depth16,
+                ),
+                depth: vec![0; pixels],
+                valid: false,
+            })
+            .collect();
+        let driver_period_ns = period_ns(s.driver.rate_hz);
+        let cycles = (spec.duration_s * 1e9 / driver_period_ns as f64).round() as u64;
+        let limits = task.joint_limits();
+        let meta = RunMeta {
+            scenario: spec.name.clone(),
+            controller: match s.apf.controller {
+                dapf_apf::ControllerKind::Dapf => "dapf",
+                dapf_apf::ControllerKind::Dls => "dls",
+            }
+            .to_owned(),
+            seed: spec.seed,
+            rate_hz: s.driver.rate_hz,
+            q_min: std::array::from_fn(|j| limits[j].0),
+            q_max: std::array::from_fn(|j| limits[j].1),
+            velocity_limit_rad_s: s.driver.velocity_limit_rad_s,
+        };
+        let n = cycles as usize;
+        Ok(Self {
+            trace: Trace {
+                meta: meta.clone(),
+                samples: Vec::with_capacity(n),
+                apf_step_ns: Vec::with_capacity(n),
+                driver_step_ns: Vec::with_capacity(n),
+            },
+            meta,
+            cycles,
+            cycle: 0,
+            driver_period_ns,
+            apf_period_ns: period_ns(s.apf.rate_hz),
+            camera_period_ns: period_ns(s.camera.rate_hz),
+            dt_s: 1.0 / s.driver.rate_hz,
+            camera_rate_hz: s.camera.rate_hz,
+            next_apf_ns: START_NS,
+            frame_index: 0,
+            stages: s.clone(),
+            task,
+            core,
+            backend,
+            apf,
+            camera,
+            segmenter,
+            segmentation_body,
+            state,
+            driver_out: DriverOutput::default(),
+            apf_out: ApfOutput::default(),
+            apf_terms: None,
+            joint_state: None,
+            depth: vec![0; pixels],
+            color: vec![0; 3 * pixels],
+            workpieces: vec![0; pixels],
+            delayed,
+            segmented: 0,
+            ws: Workspace::new(&model),
+            model,
+            decoupled,
+            truth_body,
+            truth_operator,
+        })
+    }
+
+    /// What the run is.
+    #[must_use]
+    pub fn meta(&self) -> &RunMeta {
+        &self.meta
+    }
+
+    /// Driver cycles in the whole run.
+    #[must_use]
+    pub fn cycles(&self) -> u64 {
+        self.cycles
+    }
+
+    /// Driver cycles done.
+    #[must_use]
+    pub fn cycles_done(&self) -> u64 {
+        self.cycle
+    }
+
+    /// The task being followed.
+    #[must_use]
+    pub fn task(&self) -> &Task {
+        &self.task
+    }
+
+    /// The trace so far.
+    #[must_use]
+    pub fn trace(&self) -> &Trace {
+        &self.trace
+    }
+
+    /// Runs every remaining cycle; `progress` is called with the cycles done after each
+    /// camera frame.
+    ///
+    /// # Errors
+    /// The first [`RunnerStepError`]; the trace up to it is lost.
+    pub fn run(mut self, mut progress: impl FnMut(u64)) -> Result<Trace, RunnerStepError> {
+        while self.cycle < self.cycles {
+            let frames = self.frame_index;
+            self.step()?;
+            if self.frame_index != frames {
+                progress(self.cycle);
+            }
+        }
+        Ok(self.trace)
+    }
+
+    /// One driver cycle (and the camera frames that came due in it); records its sample.
+    ///
+    /// # Errors
+    /// [`RunnerStepError`] when a stage step fails.
+    pub fn step(&mut self) -> Result<(), RunnerStepError> {
+        let t_ns = START_NS + self.cycle * self.driver_period_ns;
+        let t_s = (t_ns - START_NS) as f64 * 1e-9;
+        let fail = |stage: &'static str| {
+            move |e: &dyn std::fmt::Display| RunnerStepError::Stage {
+                t_s,
+                stage,
+                reason: e.to_string(),
+            }
+        };
+        // dapf-driver: read the robot.
+        self.backend
+            .read(t_ns, self.dt_s, &mut self.state)
+            .map_err(|e| fail("driver")(&e))?;
+        // dapf-apf: when due, on the latest frame and joint state.
+        if t_ns >= self.next_apf_ns {
+            self.next_apf_ns += self.apf_period_ns;
+            let started = Instant::now();
+            let used = self.apf.step(
+                &self.stages.apf,
+                t_ns,
+                &self.state.q,
+                &self.state.dq,
+                &mut self.apf_out,
+            );
+            self.trace
+                .apf_step_ns
+                .push(started.elapsed().as_nanos() as u64);
+            let _used = used.map_err(|e| fail("apf")(&e))?;
+            let o = &self.apf_out;
+            self.apf_terms = Some(ApfTerms {
+                stamp_ns: t_ns,
+                q_dot_rep: o.q_dot_rep,
+                q_dot_min: o.q_dot_min,
+                q_dot_max: o.q_dot_max,
+            });
+        }
+        // dapf-driver: the core, then the robot.
+        let input = DriverInput {
+            t_ns,
+            measured_q: self.state.q,
+            measured_dq: self.state.dq,
+            apf: self.apf_terms,
+        };
+        let started = Instant::now();
+        self.core.step(&self.task, &input, &mut self.driver_out);
+        self.trace
+            .driver_step_ns
+            .push(started.elapsed().as_nanos() as u64);
+        let out = &self.driver_out;
+        self.backend
+            .write(
+                t_ns,
+                self.dt_s,
+                &RobotCommand {
+                    q: out.q_cmd,
+                    dq: out.dq_cmd,
+                    ddq: out.ddq_cmd,
+                },
+            )
+            .map_err(|e| fail("driver")(&e))?;
+        self.joint_state = Some(self.state);
+        self.record(t_s).map_err(|e| fail("kinematics")(&e))?;
+        // dapf-camera and dapf-segmentation: every frame that came due.
+        while START_NS + self.frame_index * self.camera_period_ns <= t_ns {
+            self.frame(START_NS + self.frame_index * self.camera_period_ns)
+                .map_err(|(stage, reason)| RunnerStepError::Stage { t_s, stage, reason })?;
+        }
+        self.cycle += 1;
+        Ok(())
+    }
+
+    /// Renders, segments and (after the perception delay) hands to the APF one frame taken
+    /// at `stamp_ns`.
+    fn frame(&mut self, stamp_ns: u64) -> Result<(), (&'static str, String)> {
+        let q = self.joint_state.map(|js| js.q);
+        // dapf-camera: frame `seq` shows the scene at t = (seq − 1) / rate.
+        let t_s = self.frame_index as f64 / self.camera_rate_hz;
+        let _info = self
+            .camera
+            .step(
+                t_s,
+                q.as_ref(),
+                FrameOut::new(&mut self.depth, &mut self.color),
+            )
+            .map_err(|e| ("camera", e.to_string()))?;
+        self.frame_index += 1;
+        let camera_header = frame_header(
+            self.camera.camera(),
+            SampleHeader::origin(self.frame_index, stamp_ns),
+            FrameEncoding::Depth16,
+        );
+        let slots = self.delayed.len();
+        let slot = (self.frame_index as usize) % slots;
+        // dapf-segmentation: nothing without a joint state to filter the robot by.
+        self.delayed[slot].valid = false;
+        if let Some(q) = q {
+            let camera =
+                camera_from_header(&camera_header).map_err(|e| ("segmentation", e.to_string()))?;
+            let frame = &mut self.delayed[slot];
+            let report = self
+                .segmenter
+                .step(
+                    &SegmentInput {
+                        camera: &camera,
+                        depth: &self.depth,
+                        color: Some(&self.color),
+                        robot: self.segmentation_body.update(&q),
+                    },
+                    &mut SegmentOutput {
+                        obstacles: &mut frame.depth,
+                        workpieces: &mut self.workpieces,
+                    },
+                )
+                .map_err(|e| ("segmentation", e.to_string()))?;
+            if !report.warming_up {
+                self.segmented += 1;
+                let source = camera_header.header;
+                let header = SampleHeader::derived_from(self.segmented, source.stamp_ns, &source);
+                frame.header = frame_header(&camera, header, FrameEncoding::Depth16);
+                frame.valid = true;
+            }
+        }
+        // dapf-apf: the frame segmented `perception_delay_frames` frames ago arrives now.
+        let delay = slots - 1;
+        if self.frame_index as usize > delay {
+            let arriving = &self.delayed[(self.frame_index as usize - delay) % slots];
+            if arriving.valid {
+                let header = &arriving.header;
+                let camera = camera_from_header(header).map_err(|e| ("apf", e.to_string()))?;
+                let k = header.intrinsics;
+                let image = DepthImage::new(k.width, k.height, &arriving.depth).ok_or((
+                    "apf",
+                    "obstacle frame size does not match its header".into(),
+                ))?;
+                let stamp = FrameStamp {
+                    seq: header.header.seq,
+                    camera_stamp_ns: header.header.stamp_ns,
+                    camera_seq: header.header.source_seq,
+                };
+                self.apf
+                    .update_frame(&camera, &image, stamp)
+                    .map_err(|e| ("apf", e.to_string()))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The sample of the cycle just done.
+    fn record(&mut self, t_s: f64) -> Result<(), dapf_kinematics::FkError> {
+        let q = self.state.q;
+        forward_kinematics(&self.model, &mut self.ws, &q)?;
+        tcp_jacobian(&self.model, &mut self.ws);
+        let j = self.ws.jacobian();
+        let det_j_tcp = Matrix6::from_fn(|r, c| j[(r, c)]).determinant();
+        let sing = self.decoupled.singularity(&self.ws);
+        let tcp = self.ws.tcp().translation.vector;
+        let obstacle = self.truth_operator.position_at(t_s);
+        let separation_m = min_separation(
+            self.truth_body.update(&q),
+            self.truth_operator.shapes_at(t_s),
+        );
+        let out = &self.driver_out;
+        let o = &self.apf_out;
+        self.trace.samples.push(Sample {
+            t_s,
+            q,
+            dq: self.state.dq,
+            q_ref: std::array::from_fn(|i| q[i] + out.tracking_error[i]),
+            dq_cmd: out.dq_cmd,
+            dq_rep: o.q_dot_rep,
+            tcp: [tcp.x, tcp.y, tcp.z],
+            obstacle,
+            separation_m,
+            det_j_tcp,
+            f_q3: sing.f_q3,
+            h_q2q3: sing.h_q2q3,
+            g_q5: sing.g_q5,
+            f_act: o.f_act,
+            repelling: o.tcp_repulsion.iter().any(|v| *v != 0.0),
+            scene_unknown: o.scene_unknown,
+            mode: match out.mode {
+                DriveMode::Tracking => Mode::Tracking,
+                DriveMode::Stopping(_) => Mode::Stopping,
+                DriveMode::Stopped(_) => Mode::Stopped,
+                DriveMode::Fault(_) => Mode::Fault,
+            },
+            loop_index: out.loop_index,
+            waypoint: self.task.sample(out.task_time_s).waypoint,
+        });
+        Ok(())
+    }
+}

@@ -1,0 +1,149 @@
+//! The scenario definitions: every scenario builds valid runs over the default
+//! configuration, the seed drives the random paths, and the two controllers compared on a
+//! short hold (printed, not asserted: which one keeps the larger separation is a result).
+
+use dapf_apf::ControllerKind;
+use dapf_camera::{Operator, OperatorShape};
+use dapf_report::Metrics;
+use dapf_scenario::{Options, Runner, ScenarioBuildError, Scenarios, StageConfigs, SCENARIOS};
+
+fn base() -> StageConfigs {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    StageConfigs::load(&root.join("config/default.toml")).unwrap()
+}
+
+fn options(controller: ControllerKind, seed: u64) -> Options {
+    Options {
+        controller,
+        seed,
+        cycles: 2,
+    }
+}
+
+#[test]
+fn every_scenario_builds_its_variants_over_the_default_configuration() {
+    let mut base = base();
+    base.scenario.random_runs = 7;
+    let scenarios = Scenarios::new(&base, options(ControllerKind::Dls, 9)).unwrap();
+    let expected: [(&str, &[&str]); 5] = [
+        ("holding", &["pivoting-off", "pivoting-on"]),
+        ("tracking", &["speed-30", "speed-100"]),
+        ("tracking-repulsion", &["one", "two"]),
+        ("pickplace", &["none", "static", "dynamic"]),
+        ("random", &["000", "001", "002", "003", "004", "005", "006"]),
+    ];
+    for (name, (scenario, variants)) in SCENARIOS.iter().zip(expected) {
+        assert_eq!(*name, scenario);
+        let runs = scenarios.runs(name).unwrap();
+        let names: Vec<String> = runs.iter().map(|r| r.name.clone()).collect();
+        let want: Vec<String> = variants.iter().map(|v| format!("{scenario}/{v}")).collect();
+        assert_eq!(names, want);
+        for run in &runs {
+            assert_eq!(
+                run.stages.apf.controller,
+                ControllerKind::Dls,
+                "{}",
+                run.name
+            );
+            assert_eq!(run.stages.camera.noise.seed, 9, "{}", run.name);
+            assert!(run.duration_s > 1.0, "{}", run.name);
+            run.stages.validate().unwrap();
+            Operator::new(&run.stages.camera.operator).unwrap();
+            // Each run builds (IK of its task, every stage).
+            Runner::new(run).unwrap();
+        }
+    }
+    let run = |n: &str| scenarios.runs(n).unwrap();
+    // The thesis's settings: 30 % / 100 %, pivoting off / on.
+    let tracking = run("tracking");
+    assert_eq!(tracking[0].stages.task.speed_scale, 0.3);
+    assert_eq!(tracking[1].stages.task.speed_scale, 1.0);
+    assert!(tracking[0].stages.camera.operator.path.is_empty());
+    let holding = run("holding");
+    assert!(!holding[0].stages.apf.pivoting && holding[1].stages.apf.pivoting);
+    assert_eq!(holding[0].stages.task.waypoints.len(), 1);
+    let repulsion = run("tracking-repulsion");
+    assert_eq!(repulsion[0].stages.camera.operator.path.len(), 4);
+    assert_eq!(repulsion[1].stages.camera.operator.path.len(), 8);
+    let pickplace = run("pickplace");
+    assert!(pickplace[0].stages.camera.operator.path.is_empty());
+    assert!(matches!(
+        pickplace[1].stages.camera.operator.shape,
+        OperatorShape::Sphere { .. }
+    ));
+    assert!(pickplace[2].stages.camera.operator.repeat);
+    assert!(matches!(
+        scenarios.runs("walking"),
+        Err(ScenarioBuildError::Unknown(_))
+    ));
+}
+
+#[test]
+fn the_seed_and_only_the_seed_draws_the_random_paths() {
+    let mut base = base();
+    base.scenario.random_runs = 20;
+    let paths = |controller, seed| {
+        Scenarios::new(&base, options(controller, seed))
+            .unwrap()
+            .runs("random")
+            .unwrap()
+            .into_iter()
+            .map(|r| (r.stages.camera.operator, r.stages.task.waypoints))
+            .collect::<Vec<_>>()
+    };
+    let a = paths(ControllerKind::Dapf, 4);
+    // Both controllers face the same obstacles.
+    assert_eq!(a, paths(ControllerKind::Dls, 4));
+    let b = paths(ControllerKind::Dapf, 5);
+    assert_eq!(a.len(), 20);
+    for (x, y) in a.iter().zip(&b) {
+        assert_ne!(x, y);
+    }
+    // Within one seed, every run differs from every other.
+    for i in 0..a.len() {
+        for j in 0..i {
+            assert_ne!(a[i], a[j], "runs {i} and {j}");
+        }
+    }
+}
+
+#[test]
+fn bad_options_are_refused() {
+    let mut o = options(ControllerKind::Dapf, 1);
+    o.cycles = 0;
+    assert!(matches!(
+        Scenarios::new(&base(), o),
+        Err(ScenarioBuildError::Cycles(0))
+    ));
+}
+
+#[test]
+fn dapf_and_dls_compared_on_a_short_hold() {
+    let base = base();
+    let mut rows = Vec::new();
+    for controller in [ControllerKind::Dls, ControllerKind::Dapf] {
+        let mut spec = Scenarios::new(&base, options(controller, 1))
+            .unwrap()
+            .runs("holding")
+            .unwrap()
+            .remove(0);
+        spec.duration_s = 6.0;
+        let trace = Runner::new(&spec).unwrap().run(|_| {}).unwrap();
+        let m = Metrics::from_trace(&trace, &spec.stages.scenario.thresholds);
+        // The sphere reached the arm's neighbourhood in both runs.
+        assert!(
+            m.min_separation_m < 0.3,
+            "{controller:?}: {}",
+            m.min_separation_m
+        );
+        assert!(trace.samples.iter().any(|s| s.repelling));
+        rows.push((controller, m));
+    }
+    println!("holding/pivoting-off, first 6 s:");
+    for (c, m) in &rows {
+        println!(
+            "  {c:?}: min separation {:.4} m, below safety {:.3} s, protective stops {}",
+            m.min_separation_m, m.time_below_safety_s, m.protective_stops.events
+        );
+    }
+}

@@ -1,0 +1,222 @@
+//! `dapf scenario NAME`: the chapter 8 experiments in the lockstep runner (dapf-scenario),
+//! written per run to `OUT/<scenario>/<variant>/<controller>/` (`metrics.json`,
+//! `timing.json`, plots; dapf-report), one summary line per run on stdout; `all` runs every
+//! scenario for both controllers and writes `OUT/summary.md`.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use dapf_apf::ControllerKind;
+use dapf_report::{Metrics, RunMeta, StepTimes};
+use dapf_scenario::{Options, RunSpec, Runner, Scenarios, StageConfigs, SCENARIOS};
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Arguments of `dapf scenario`.
+#[derive(Args, Debug)]
+pub struct ScenarioArgs {
+    /// holding, tracking, tracking-repulsion, pickplace, random, or all.
+    #[arg(value_parser = scenario_name)]
+    name: String,
+    /// The controller; `all` runs both unless this is given. Default dapf.
+    #[arg(long, value_enum)]
+    controller: Option<Controller>,
+    /// Seed of the camera noise and of the random scenario's paths.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Output directory.
+    #[arg(long, default_value = "report")]
+    out: PathBuf,
+    /// Task loops of the pickplace scenario.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    cycles: u32,
+    /// The configuration whose stage sections every scenario starts from.
+    #[arg(short = 'c', long = "config", default_value = "config/default.toml")]
+    config: PathBuf,
+    /// Runs at once (each is single-threaded). Default: the machine's cores.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=64))]
+    jobs: Option<u32>,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Controller {
+    /// The dual APF (thesis ch. 6).
+    Dapf,
+    /// The reference DLS-APF (thesis ch. 5).
+    Dls,
+}
+
+impl From<Controller> for ControllerKind {
+    fn from(c: Controller) -> Self {
+        match c {
+            Controller::Dapf => ControllerKind::Dapf,
+            Controller::Dls => ControllerKind::Dls,
+        }
+    }
+}
+
+fn scenario_name(s: &str) -> Result<String, String> {
+    if s == "all" || SCENARIOS.contains(&s) {
+        Ok(s.to_owned())
+    } else {
+        Err(format!("expected one of {}, all", SCENARIOS.join(", ")))
+    }
+}
+
+/// `OUT/<scenario>/<variant>/<controller>`.
+fn run_dir(out: &Path, meta: &RunMeta) -> PathBuf {
+    let mut dir = out.to_path_buf();
+    dir.extend(meta.scenario.split('/'));
+    dir.join(&meta.controller)
+}
+
+fn summary_line(meta: &RunMeta, m: &Metrics, t: &StepTimes, wall_s: f64) -> String {
+    let task = m
+        .task_time_s
+        .map_or_else(|| "-".to_owned(), |s| format!("{s:.2} s"));
+    format!(
+        "{:<26} {:<4}  min sep {:>7.3} m  <safety {:>6.2} s  stops {:>2} (speed {}, sing {}, \
+         prox {})  min|det J| {:.2e}  min|f3| {:.3}  min|h| {:.3}  min|g5| {:.3}  loops {} \
+         (task {task})  apf {:.1}/{:.1} us  driver {:.1}/{:.1} us (median/max)  {:.1} s in {:.1} s",
+        meta.scenario,
+        meta.controller,
+        m.min_separation_m,
+        m.time_below_safety_s,
+        m.protective_stops.events,
+        m.protective_stops.speed,
+        m.protective_stops.singularity,
+        m.protective_stops.proximity,
+        m.min_abs_det_j_tcp,
+        m.min_abs_f_q3,
+        m.min_abs_h_q2q3,
+        m.min_abs_g_q5,
+        m.loops_completed,
+        t.apf.median_us,
+        t.apf.max_us,
+        t.driver.median_us,
+        t.driver.max_us,
+        m.duration_s,
+        wall_s,
+    )
+}
+
+type Outcome = Result<(RunMeta, Metrics, StepTimes)>;
+
+/// One run: simulate, judge, write.
+fn execute(spec: &RunSpec, out: &Path, bar: &ProgressBar) -> Outcome {
+    let started = Instant::now();
+    let runner = Runner::new(spec).with_context(|| spec.name.clone())?;
+    let mut done = 0;
+    let trace = runner
+        .run(|cycles| {
+            bar.inc(cycles - done);
+            done = cycles;
+        })
+        .with_context(|| spec.name.clone())?;
+    bar.inc(trace.samples.len() as u64 - done);
+    let metrics = Metrics::from_trace(&trace, &spec.stages.scenario.thresholds);
+    let times = StepTimes::from_trace(&trace);
+    let dir = run_dir(out, &trace.meta);
+    dapf_report::write_run(&dir, &trace, &metrics, &times)
+        .with_context(|| format!("{}: writing {}", spec.name, dir.display()))?;
+    let line = summary_line(
+        &trace.meta,
+        &metrics,
+        &times,
+        started.elapsed().as_secs_f64(),
+    );
+    bar.suspend(|| println!("{line}"));
+    Ok((trace.meta, metrics, times))
+}
+
+/// Runs `dapf scenario`.
+pub fn run(args: ScenarioArgs) -> Result<ExitCode> {
+    let base = StageConfigs::load(&args.config)
+        .with_context(|| format!("-c {}", args.config.display()))?;
+    let names: Vec<&str> = if args.name == "all" {
+        SCENARIOS.to_vec()
+    } else {
+        vec![args.name.as_str()]
+    };
+    let controllers: Vec<ControllerKind> = match (args.controller, args.name == "all") {
+        (Some(c), _) => vec![c.into()],
+        (None, true) => vec![ControllerKind::Dls, ControllerKind::Dapf],
+        (None, false) => vec![ControllerKind::Dapf],
+    };
+    let mut specs = Vec::new();
+    for name in &names {
+        for &controller in &controllers {
+            let options = Options {
+                controller,
+                seed: args.seed,
+                cycles: args.cycles,
+            };
+            specs.extend(Scenarios::new(&base, options)?.runs(name)?);
+        }
+    }
+    let total: u64 = specs
+        .iter()
+        .map(|s| (s.duration_s * s.stages.driver.rate_hz).round() as u64)
+        .sum();
+    let bar = ProgressBar::new(total).with_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {percent:>3}% simulated, eta {eta} {msg}",
+        )
+        .context("progress bar template")?,
+    );
+    let jobs = args.jobs.map_or_else(
+        || std::thread::available_parallelism().map_or(1, |n| n.get()),
+        |j| j as usize,
+    );
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<Outcome>>> =
+        Mutex::new(std::iter::repeat_with(|| None).take(specs.len()).collect());
+    let started = Instant::now();
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.min(specs.len()) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(spec) = specs.get(i) else { break };
+                let outcome = execute(spec, &args.out, &bar);
+                if let Ok(mut r) = results.lock() {
+                    r[i] = Some(outcome);
+                }
+            });
+        }
+    });
+    bar.finish_and_clear();
+    let results = results
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("a run panicked"))?;
+    let mut ok = Vec::new();
+    let mut failed = 0;
+    for outcome in results.into_iter().flatten() {
+        match outcome {
+            Ok(run) => ok.push(run),
+            Err(e) => {
+                failed += 1;
+                eprintln!("dapf: {e:#}");
+            }
+        }
+    }
+    eprintln!(
+        "{} runs in {:.1} s ({} failed), written under {}",
+        ok.len() + failed,
+        started.elapsed().as_secs_f64(),
+        failed,
+        args.out.display()
+    );
+    if args.name == "all" {
+        let path = dapf_report::write_summary(&args.out, &ok)?;
+        eprintln!("summary: {}", path.display());
+    }
+    Ok(if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}

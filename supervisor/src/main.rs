@@ -6,6 +6,7 @@
 mod apf_eval;
 mod kin;
 mod record;
+mod scenario;
 mod supervise;
 
 use std::process::ExitCode;
@@ -43,6 +44,8 @@ enum Command {
     Apf(apf_eval::ApfArgs),
     /// Camera tools: record (a running camera's frames, for replay).
     Camera(record::CameraArgs),
+    /// Runs an experiment of the thesis's chapter 8 in the lockstep simulator.
+    Scenario(scenario::ScenarioArgs),
 }
 
 fn main() -> ExitCode {
@@ -58,6 +61,7 @@ fn main() -> ExitCode {
         Command::Supervise(args) => supervise::cli::finish(supervise::cli::supervise(args)),
         Command::Apf(args) => apf_eval::run(args),
         Command::Camera(args) => record::run(args),
+        Command::Scenario(args) => scenario::run(args),
     };
     match result {
         Ok(code) => code,

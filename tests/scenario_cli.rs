@@ -39,11 +39,11 @@ fn scratch(name: &str) -> PathBuf {
 fn short_config(dir: &Path) -> PathBuf {
     let text = std::fs::read_to_string(root().join("config/default.toml")).unwrap();
     let path = dir.join("short.toml");
-    std::fs::write(
-        &path,
-        format!("{text}\n[scenario]\nrandom_runs = 2\nrandom_duration_s = 3.5\n"),
-    )
-    .unwrap();
+    let short = text
+        .replacen("\nrandom_runs = 100 ", "\nrandom_runs = 2 ", 1)
+        .replacen("\nrandom_duration_s = 6.0", "\nrandom_duration_s = 3.5", 1);
+    assert!(short.contains("\nrandom_runs = 2 ") && short.contains("\nrandom_duration_s = 3.5"));
+    std::fs::write(&path, short).unwrap();
     path
 }
 

@@ -67,8 +67,7 @@ impl Stage for ApfProcess {
             }
         }
         let rejected = self.obstacles.rejected() + self.joints.rejected();
-        cycle.count_rejected(rejected - self.rejected);
-        self.rejected = rejected;
+        cycle.count_rejected(&mut self.rejected, rejected);
 
         self.joints.poll();
         let now = cycle.now_ns;

@@ -38,8 +38,7 @@ impl Stage for CameraProcess {
     fn step(&mut self, cycle: &mut Cycle<'_>) -> Result<(), StageError> {
         self.joints.poll();
         let rejected = self.joints.rejected();
-        cycle.count_rejected(rejected - self.rejected);
-        self.rejected = rejected;
+        cycle.count_rejected(&mut self.rejected, rejected);
         let q: Option<[f64; 6]> = self
             .joints
             .latest()

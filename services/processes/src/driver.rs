@@ -43,8 +43,7 @@ impl<B: HardwareBackend> DriverProcess<B> {
         self.backend.read(now, self.dt_s, &mut self.state)?;
         self.commands.poll();
         let rejected = self.commands.rejected();
-        cycle.count_rejected(rejected - self.rejected);
-        self.rejected = rejected;
+        cycle.count_rejected(&mut self.rejected, rejected);
         let apf = self.commands.latest().map(|c| ApfTerms {
             stamp_ns: c.header.stamp_ns,
             q_dot_rep: first6(&c.q_dot_rep),

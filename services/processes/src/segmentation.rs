@@ -71,8 +71,7 @@ impl Stage for SegmentationProcess {
         self.color.poll();
         self.joints.poll();
         let rejected = self.depth.rejected() + self.color.rejected() + self.joints.rejected();
-        cycle.count_rejected(rejected - self.rejected);
-        self.rejected = rejected;
+        cycle.count_rejected(&mut self.rejected, rejected);
 
         let Some((depth_header, depth)) = self.depth.latest() else {
             return Ok(());

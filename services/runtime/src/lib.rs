@@ -256,9 +256,12 @@ impl Cycle<'_> {
         }
     }
 
-    /// Counts input samples the stage rejected (e.g. [`LatestReader::rejected`] deltas).
-    pub fn count_rejected(&mut self, samples: u64) {
-        self.health.rejected_samples += samples;
+    /// Counts input samples the stage rejected: `total` is the sum of its readers'
+    /// [`LatestReader::rejected`] counters, `seen` what an earlier cycle already counted
+    /// (the stage keeps it; it is updated here).
+    pub fn count_rejected(&mut self, seen: &mut u64, total: u64) {
+        self.health.rejected_samples += total.saturating_sub(*seen);
+        *seen = total;
     }
 }
 

@@ -76,9 +76,13 @@ fn summary_line(meta: &RunMeta, m: &Metrics, t: &StepTimes, wall_s: f64) -> Stri
     let rearm = m
         .task_time_rearm_s
         .map_or_else(|| "-".to_owned(), |s| format!("{s:.2} s"));
+    let lost = m
+        .time_lost_per_repulsion_s
+        .map_or_else(|| "-".to_owned(), |s| format!("{s:.2} s"));
     format!(
         "{:<26} {:<4}  min sep {:>7.3} m (tcp {:.3})  <safety {:>6.2} s  moving contacts {}  \
-         tcp disp {:.3} m (final {:.4})  speed ratio {:.3} (task {:.3})  stops {:>2} (speed {}, sing {}, \
+         tcp disp {:.3} m (final {:.4})  speed ratio {:.3} (task {:.3}, repulsion {:.3}, resume overshoot {:.3})  \
+         repulsions {} (lost {lost} each)  stops {:>2} (speed {}, sing {}, \
          prox {})  min|det J| {:.2e}  min|f3| {:.3}  min|h| {:.3}  min|g5| {:.3}  loops {} \
          (task {task}, with re-arms {rearm})  apf {:.1}/{:.1} us  driver {:.1}/{:.1} us \
          (median/max)  {:.1} s in {:.1} s",
@@ -92,6 +96,9 @@ fn summary_line(meta: &RunMeta, m: &Metrics, t: &StepTimes, wall_s: f64) -> Stri
         m.final_tcp_error_m,
         m.max_speed_ratio,
         m.max_speed_ratio_task,
+        m.max_speed_ratio_repulsion,
+        m.resume_overshoot,
+        m.repulsion_events,
         m.protective_stops.events,
         m.protective_stops.speed,
         m.protective_stops.singularity,

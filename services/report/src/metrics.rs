@@ -4,10 +4,14 @@
 use serde::{Deserialize, Serialize, Serializer};
 use thiserror::Error;
 
-use crate::trace::{Trace, N};
+use crate::trace::{Mode, Trace, N};
 
 /// A robot point faster than this, m/s, counts as moving (`moving_contacts`).
 pub const MOVING_SPEED_M_S: f64 = 0.01;
+
+/// A repulsion that starts after at least this long without one is a new repulsion event,
+/// s (a repulsion flickering at the edge of its range is one event).
+pub const REPULSION_GAP_S: f64 = 0.5;
 
 /// Significant digits every float of `metrics.json` and `timing.json` is rounded to, so that
 /// the text is stable (the same trace gives the same bytes).
@@ -176,6 +180,26 @@ pub struct Metrics {
     /// samples.
     #[serde(serialize_with = "ser_f64")]
     pub max_speed_ratio_task: f64,
+    /// Largest `|dq_cmd[j]| / planned_speed_rad_s[j]` over joints and the samples with
+    /// repulsion: the speed the repulsion itself demands, reported apart (issue 18). 0
+    /// without such samples.
+    #[serde(serialize_with = "ser_f64")]
+    pub max_speed_ratio_repulsion: f64,
+    /// How far beyond its planned speed the arm comes back after being held back:
+    /// max(0, `|dq_cmd[j]| / planned_speed_rad_s[j]` − 1) over joints and the samples
+    /// without repulsion that follow a hold-back (a repulsion, an unknown scene, or the
+    /// driver not tracking). Issue 18 asks for ≤ 0.05. 0 without a hold-back.
+    #[serde(serialize_with = "ser_f64")]
+    pub resume_overshoot: f64,
+    /// Repulsion events: entries into repulsion (some `dq_rep` ≠ 0) after at least
+    /// [`REPULSION_GAP_S`] without one.
+    pub repulsion_events: u64,
+    /// Task time lost per repulsion event, s: the sum of `dt · (1 − time_scale /
+    /// timeline_rate)` over the samples from the first event on (each event's share runs
+    /// to the next one; once back on its path the timeline loses nothing), over the
+    /// events. `None` (null) without an event.
+    #[serde(serialize_with = "ser_opt_f64")]
+    pub time_lost_per_repulsion_s: Option<f64>,
     /// Mean duration of a completed task loop, s: (time of the last `loop_index` increment −
     /// time of the first sample) / loops completed; `None` (null) when no loop completed.
     #[serde(serialize_with = "ser_opt_f64")]
@@ -231,6 +255,12 @@ impl Metrics {
         let mut contact = Edges::default();
         let mut max_speed_ratio = 0.0f64;
         let mut max_speed_ratio_task = 0.0f64;
+        let mut max_speed_ratio_repulsion = 0.0f64;
+        let mut resume_ratio = 0.0f64;
+        let mut held_back = false;
+        let mut repulsion_events = 0u64;
+        let mut last_repulsion_t_s = f64::NEG_INFINITY;
+        let mut time_lost_s = 0.0f64;
         let mut tcp_max_displacement_m = 0.0f64;
         let mut final_tcp_error_m = f64::NAN;
         let mut joint_limit_violations = 0u64;
@@ -260,12 +290,27 @@ impl Metrics {
             tcp_max_displacement_m = tcp_max_displacement_m.max(displacement);
             final_tcp_error_m = displacement;
             let repelled = s.dq_rep.iter().any(|v| *v != 0.0);
+            if repelled {
+                if s.t_s - last_repulsion_t_s >= REPULSION_GAP_S {
+                    repulsion_events += 1;
+                }
+                last_repulsion_t_s = s.t_s;
+            }
+            if repulsion_events > 0 {
+                time_lost_s += period_s * (1.0 - s.time_scale / meta.timeline_rate);
+            }
+            held_back |= repelled || s.scene_unknown || s.mode != Mode::Tracking;
             for j in 0..N {
                 max_speed_ratio =
                     max_speed_ratio.max(s.dq_cmd[j].abs() / meta.velocity_limit_rad_s[j]);
-                if !repelled {
-                    max_speed_ratio_task =
-                        max_speed_ratio_task.max(s.dq_cmd[j].abs() / meta.planned_speed_rad_s[j]);
+                let planned = s.dq_cmd[j].abs() / meta.planned_speed_rad_s[j];
+                if repelled {
+                    max_speed_ratio_repulsion = max_speed_ratio_repulsion.max(planned);
+                } else {
+                    max_speed_ratio_task = max_speed_ratio_task.max(planned);
+                    if held_back {
+                        resume_ratio = resume_ratio.max(planned);
+                    }
                 }
             }
             if s.separation_m < thresholds.safety_distance_m {
@@ -331,6 +376,11 @@ impl Metrics {
             },
             max_speed_ratio,
             max_speed_ratio_task,
+            max_speed_ratio_repulsion,
+            resume_overshoot: (resume_ratio - 1.0).max(0.0),
+            repulsion_events,
+            time_lost_per_repulsion_s: (repulsion_events > 0)
+                .then(|| time_lost_s / repulsion_events as f64),
             task_time_s,
             task_time_rearm_s,
             loops_completed,
@@ -475,7 +525,7 @@ fn ser_f64_array<S: Serializer>(x: &[f64; N], s: S) -> Result<S::Ok, S::Error> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::trace::{Mode, RunMeta, Sample};
+    use crate::trace::{RunMeta, Sample};
 
     /// A 100 Hz trace of `n` samples at rest at q = 0, well inside every limit.
     pub(crate) fn trace(n: usize) -> Trace {
@@ -500,6 +550,7 @@ pub(crate) mod tests {
             repelling: false,
             scene_unknown: false,
             mode: Mode::Tracking,
+            time_scale: 1.0,
             loop_index: 0,
             waypoint: 0,
         };
@@ -513,6 +564,7 @@ pub(crate) mod tests {
                 q_max: [6.0; N],
                 velocity_limit_rad_s: [2.0, 2.0, 3.0, 3.0, 3.0, 3.0],
                 planned_speed_rad_s: [1.0, 1.0, 1.5, 1.5, 1.5, 1.5],
+                timeline_rate: 1.0,
                 purpose: "what the test scene tests".into(),
             },
             samples: (0..n)
@@ -684,6 +736,49 @@ pub(crate) mod tests {
             m.max_speed_ratio_task
         );
         assert!(close(m.max_speed_ratio, 0.6), "{}", m.max_speed_ratio);
+    }
+
+    #[test]
+    fn resume_overshoot_repulsion_share_and_time_lost_per_event() {
+        // 100 Hz, t = 1.00 … 4.99 s. Repulsion in k 50..60 and k 70..80 (one event: the gap
+        // is 0.1 s < REPULSION_GAP_S) and k 200..210 (a second event).
+        let mut t = trace(400);
+        for (k, s) in t.samples.iter_mut().enumerate() {
+            if (50..60).contains(&k) || (70..80).contains(&k) || (200..210).contains(&k) {
+                s.dq_rep[1] = 0.4;
+                s.dq_cmd[1] = 1.6; // 1.6 planned: the repulsion's share
+                s.time_scale = 0.0;
+            }
+            // Before any hold-back: 1.08 × planned, the task's own, not a resume.
+            if k == 10 {
+                s.dq_cmd[0] = 1.08;
+            }
+            // After the first event: back at 1.03 × planned, on joint 3 (planned 1.5).
+            if k == 100 {
+                s.dq_cmd[3] = -1.545;
+            }
+            // Catching up: the timeline at half rate for 0.2 s after the second event.
+            if (210..230).contains(&k) {
+                s.time_scale = 0.5;
+            }
+        }
+        let m = Metrics::from_trace(&t, &Thresholds::default());
+        assert!(close(m.max_speed_ratio_repulsion, 1.6));
+        assert!(close(m.max_speed_ratio_task, 1.08));
+        assert!(close(m.resume_overshoot, 0.03), "{}", m.resume_overshoot);
+        assert_eq!(m.repulsion_events, 2);
+        // Lost: 30 samples at rate 0 (0.30 s) + 20 at half rate (0.10 s), over 2 events.
+        let lost = m.time_lost_per_repulsion_s.unwrap();
+        assert!(close(lost, 0.2), "{lost}");
+        // No repulsion, no hold-back: nothing to report.
+        let quiet = Metrics::from_trace(&trace(50), &Thresholds::default());
+        assert_eq!(quiet.repulsion_events, 0);
+        assert_eq!(quiet.time_lost_per_repulsion_s, None);
+        assert_eq!(quiet.resume_overshoot, 0.0);
+        assert!(quiet
+            .to_json()
+            .unwrap()
+            .contains("\"time_lost_per_repulsion_s\": null"));
     }
 
     #[test]

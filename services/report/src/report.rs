@@ -277,6 +277,7 @@ fn fold(runs: &[&Metrics]) -> Option<Metrics> {
     let mut task_times: Vec<f64> = first.task_time_s.into_iter().collect();
     let mut rearm_times: Vec<f64> = first.task_time_rearm_s.into_iter().collect();
     m.tracking_error_mean_rad = first.tracking_error_mean_rad.map(|e| e / n);
+    let mut lost_s = first.time_lost_per_repulsion_s.unwrap_or(0.0) * first.repulsion_events as f64;
     for r in rest {
         m.min_separation_m = m.min_separation_m.min(r.min_separation_m);
         m.min_tcp_separation_m = m.min_tcp_separation_m.min(r.min_tcp_separation_m);
@@ -284,6 +285,10 @@ fn fold(runs: &[&Metrics]) -> Option<Metrics> {
         m.moving_contacts += r.moving_contacts;
         m.max_speed_ratio = m.max_speed_ratio.max(r.max_speed_ratio);
         m.max_speed_ratio_task = m.max_speed_ratio_task.max(r.max_speed_ratio_task);
+        m.max_speed_ratio_repulsion = m.max_speed_ratio_repulsion.max(r.max_speed_ratio_repulsion);
+        m.resume_overshoot = m.resume_overshoot.max(r.resume_overshoot);
+        lost_s += r.time_lost_per_repulsion_s.unwrap_or(0.0) * r.repulsion_events as f64;
+        m.repulsion_events += r.repulsion_events;
         m.tcp_max_displacement_m = m.tcp_max_displacement_m.max(r.tcp_max_displacement_m);
         m.final_tcp_error_m = m.final_tcp_error_m.max(r.final_tcp_error_m);
         m.joint_limit_violations += r.joint_limit_violations;
@@ -312,6 +317,8 @@ fn fold(runs: &[&Metrics]) -> Option<Metrics> {
     let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
     m.task_time_s = mean(&task_times);
     m.task_time_rearm_s = mean(&rearm_times);
+    m.time_lost_per_repulsion_s =
+        (m.repulsion_events > 0).then(|| lost_s / m.repulsion_events as f64);
     Some(m)
 }
 
@@ -351,6 +358,18 @@ fn metrics_table(md: &mut String, columns: &[(String, Option<Metrics>)]) {
         ("max speed ratio".into(), |m| num(m.max_speed_ratio)),
         ("max speed over the planned, no repulsion".into(), |m| {
             num(m.max_speed_ratio_task)
+        }),
+        ("max speed over the planned, repulsion".into(), |m| {
+            num(m.max_speed_ratio_repulsion)
+        }),
+        ("resume overshoot over the planned speed".into(), |m| {
+            num(m.resume_overshoot)
+        }),
+        ("repulsion events".into(), |m| {
+            m.repulsion_events.to_string()
+        }),
+        ("task time lost per repulsion event [s]".into(), |m| {
+            m.time_lost_per_repulsion_s.map_or("–".into(), num)
         }),
         ("joint-limit violations [samples]".into(), |m| {
             m.joint_limit_violations.to_string()

@@ -28,6 +28,8 @@ pub struct RunMeta {
     /// The speed each joint's task is planned within (the task's share of the limits at
     /// the driver's speed scale), rad/s.
     pub planned_speed_rad_s: [f64; N],
+    /// The driver's `speed_scale`: the task timeline's full rate.
+    pub timeline_rate: f64,
     /// What the run tests, one line (the scenario table of `dapf-scenario`); empty when
     /// not said.
     #[serde(default)]
@@ -106,6 +108,8 @@ pub struct Sample {
     pub scene_unknown: bool,
     /// Driver mode.
     pub mode: Mode,
+    /// Rate at which the task timeline advanced in this cycle (the driver's s).
+    pub time_scale: f64,
     /// Completed task loops.
     pub loop_index: u64,
     /// Task waypoint being approached.

@@ -229,6 +229,7 @@ impl Runner {
             planned_speed_rad_s: std::array::from_fn(|j| {
                 s.driver.speed_scale * driver.task().planned_speed_rad_s()[j]
             }),
+            timeline_rate: s.driver.speed_scale,
             purpose: spec.purpose.clone(),
         };
         let n = cycles as usize;
@@ -465,6 +466,7 @@ impl Runner {
                 DriveMode::Stopped(_) => Mode::Stopped,
                 DriveMode::Fault(_) => Mode::Fault,
             },
+            time_scale: out.time_scale,
             loop_index: out.loop_index,
             waypoint: self.driver.task().sample(out.task_time_s).waypoint,
         });

@@ -19,16 +19,43 @@
 //!    clamped, the attraction cancels the repulsion and a held arm yields only
 //!    |q̇_rep|/Kp), then to ±`velocity_limit_rad_s`, then a joint-position guard (a departure: the
 //!    thesis leaves the position limits to Ruckig) that lowers the speed towards a joint
-//!    limit to what can still stop before it.
+//!    limit to what can still stop before it. The attraction is also clamped to ± the
+//!    task's planned speed `driver.speed_scale` × [`Task::planned_speed_rad_s`] (issue 18):
+//!    catching up never drives a joint faster than the task was planned at; only the
+//!    repulsion does.
 //! 5. Ruckig's velocity interface, from the previous *commanded* state (q, q̇, q̈) to q̇_t
 //!    with the jerk and acceleration limits (§5.2.6, §6.2.2), each joint time-optimal on
 //!    its own (no time synchronisation, so a small correction on one joint is not slowed
 //!    by a large one on another), gives the command at t + dt. The target acceleration is
-//!    the reference's feed-forward s²·q̈_ref, clamped to the speed envelope below.
-//! 6. τ advances by dt·s, where s = `speed_scale`·g(|e|), g = 1 for |e| ≤ p/2, 0 for
-//!    |e| ≥ p and linear between, p = `pause_error_rad` (a departure: the thesis's MoveIt
-//!    executes its trajectory open loop in time; pausing the timeline keeps the reference
-//!    from running away while the APF pushes the arm off it).
+//!    the reference's feed-forward s²·q̈_ref + ṡ·q̇_ref, clamped to the speed envelope below.
+//! 6. The trajectory supervisor (thesis §9.3's first future work; a departure: the thesis's
+//!    MoveIt executes its trajectory open loop in time). τ advances by dt·s, and the rate s
+//!    follows what the robot is allowed to do: its target is `speed_scale`·g(|e|)·α, where
+//!    g = 1 for |e| ≤ p/2, 0 for |e| ≥ p and linear between (p = `pause_error_rad`: the
+//!    timeline waits while the APF holds the arm off the path), and α ∈ [0, 1] is the share
+//!    of the time-scaled feed-forward `speed_scale`·q̇_ref that the attraction's bounds of
+//!    step 4 allow (the APF's limits, the scene-unknown slow-down: the reference slows with
+//!    them instead of running away from an arm that cannot follow). s moves to its target
+//!    through a one-dimensional Ruckig velocity profile, with the rate acceleration and
+//!    jerk that keep every joint's ṡ·q̇_ref within its acceleration and jerk limits — half
+//!    the acceleration limit when rising, so the arm has room to follow; the full limit
+//!    when falling, as fast as the arm brakes along the path. While the driver brakes to a
+//!    stop the rate falls the same way, so the arm stops on its reference; at rest it is 0.
+//! 7. Re-join (issue 18). When the commanded state lies more than
+//!    `task.replan_error_rad` from the reference (a repulsion pushed it off, or it braked
+//!    away from it) and no repulsion acts, the core plans a time-optimal, jerk-limited,
+//!    time-synchronised segment (Ruckig's position interface) from the commanded state to
+//!    a point of the path ahead, arriving with the reference's velocity and acceleration
+//!    at `speed_scale`, within the attraction's bounds of step 4 — so at no more than the
+//!    planned speed — instead of the PID closing the gap. The point lies on the current
+//!    move (never past its waypoint, never into the next dwell), from the one nearest to
+//!    the commanded position up to 1 s of task time beyond it; of 9 candidates it takes the
+//!    one that costs the task least time (segment duration less task time covered). While
+//!    the segment runs, its samples are the command and τ moves linearly to the target
+//!    point; it ends there with s = `speed_scale`. A repulsion, a velocity outside the
+//!    cycle's bounds (the APF's limits fell) or a stop drops it, and the velocity interface
+//!    takes over from the commanded state; when the bounds rise well above those it was
+//!    planned within, it is planned again.
 //!
 //! Speed limits (issue 10 item 7; DESIGN "Dynamics": q̇_t clamped to [q̇⁻, q̇⁺], then a
 //! jerk-limited generator "with the robot's joint limits"). Ruckig's velocity interface has
@@ -71,10 +98,10 @@
 //!
 //! Safety (DESIGN "Safety behaviour"): an APF command that is missing, not finite, out of
 //! range (q̇⁻ > 0, q̇⁺ < 0) or older than `apf_timeout_ms` makes the target velocity 0 through
-//! the same Ruckig call — a jerk-limited stop — with τ frozen: [`DriveMode::Stopping`],
-//! then [`DriveMode::Stopped`] once the commanded velocity is 0. A fresh command resumes
-//! tracking with a reset integrator; the PID and Ruckig bring the arm back to the frozen
-//! reference, and the timeline waits (s = 0) until the error is small again.
+//! the same Ruckig call — a jerk-limited stop — while the timeline brakes with it (step 6):
+//! [`DriveMode::Stopping`], then [`DriveMode::Stopped`] once the commanded velocity is 0,
+//! with τ frozen. A fresh command resumes tracking with a reset integrator; the rate rises
+//! from 0 as in step 6, and an arm that ended up off its reference re-joins it (step 7).
 //! [`DriverCore::request_stop`] stops the same way for good. A non-finite measurement or
 //! result, or a Ruckig failure, holds the last finite commanded position with zero velocity
 //! and reports [`DriveMode::Fault`] for good.
@@ -82,7 +109,7 @@
 use rsruckig::prelude::*;
 
 use crate::config::{DriverConfig, DriverConfigError};
-use crate::task::Task;
+use crate::task::{Task, TaskPoint};
 use crate::N;
 
 /// The APF's contribution to one cycle (from `dapf_ipc_types::ApfCommand`).
@@ -163,6 +190,8 @@ pub struct DriverOutput {
     pub tracking_error: [f64; N],
     /// s: rate at which the task timeline advanced this cycle.
     pub time_scale: f64,
+    /// Whether this cycle's command came from a re-join segment (module docs, step 7).
+    pub rejoining: bool,
     /// Task time τ after this cycle, s.
     pub task_time_s: f64,
     /// Completed task loops at τ.
@@ -180,6 +209,7 @@ impl Default for DriverOutput {
             dq_target: [0.0; N],
             tracking_error: [0.0; N],
             time_scale: 0.0,
+            rejoining: false,
             task_time_s: 0.0,
             loop_index: 0,
             mode: DriveMode::Stopped(StopReason::NoCommand),
@@ -271,8 +301,75 @@ pub struct DriverCore {
     ddq: [f64; N],
     integral: [f64; N],
     task_time_s: f64,
+    /// s and ds/dt of the last cycle: the timeline's rate moves towards its target
+    /// through `rate_otg`, jerk-limited.
+    rate: f64,
+    rate_dot: f64,
+    rate_otg: Ruckig<1, ThrowErrorHandler>,
+    rate_input: InputParameter<1>,
+    rate_traj: Trajectory<1>,
+    rejoin: Option<Rejoin>,
+    /// Cycles left before a re-join may be planned again after one failed or was cut off.
+    rejoin_backoff: u32,
+    rejoin_otg: Ruckig<N, ThrowErrorHandler>,
+    rejoin_input: InputParameter<N>,
+    rejoin_traj: Trajectory<N>,
     mode: DriveMode,
     shutdown: bool,
+}
+
+/// A re-join segment in progress (module docs, step 7).
+#[derive(Clone, Copy, Debug)]
+struct Rejoin {
+    /// Time into the segment reached so far, s.
+    elapsed_s: f64,
+    /// The segment's duration, s.
+    duration_s: f64,
+    /// Task time when the segment was planned, s.
+    from_tau_s: f64,
+    /// Task time of the path point the segment ends on, s.
+    to_tau_s: f64,
+    /// The attraction's bounds it was planned within, rad/s.
+    att_lo: [f64; N],
+    att_hi: [f64; N],
+}
+
+impl Rejoin {
+    /// Whether `bounds` allow clearly more than the segment was planned within (the APF's
+    /// limits rose since): then a new segment gets there sooner.
+    fn outgrown(&self, bounds: &[Bounds; N]) -> bool {
+        (0..N).any(|j| {
+            bounds[j].att_hi > REJOIN_REPLAN_GROWTH * self.att_hi[j] + REJOIN_REPLAN_MARGIN_RAD_S
+                || bounds[j].att_lo
+                    < REJOIN_REPLAN_GROWTH * self.att_lo[j] - REJOIN_REPLAN_MARGIN_RAD_S
+        })
+    }
+}
+
+/// A re-join segment is planned again once the attraction's bounds exceed the ones it was
+/// planned within by this factor plus [`REJOIN_REPLAN_MARGIN_RAD_S`].
+const REJOIN_REPLAN_GROWTH: f64 = 1.2;
+
+/// See [`REJOIN_REPLAN_GROWTH`], rad/s.
+const REJOIN_REPLAN_MARGIN_RAD_S: f64 = 0.01;
+
+/// Cycles between two re-join attempts after one failed or was cut off.
+const REJOIN_BACKOFF_CYCLES: u32 = 10;
+
+/// Tolerance of the per-cycle check that a re-join segment's velocity respects the
+/// cycle's bounds, rad/s.
+const REJOIN_TOL_RAD_S: f64 = 1e-9;
+
+/// The per-joint velocity bounds of one tracking cycle (module docs, steps 4 and 6).
+#[derive(Clone, Copy, Debug, Default)]
+struct Bounds {
+    /// The attraction's bounds: the APF limits within ± the planned speed, rad/s.
+    att_lo: f64,
+    att_hi: f64,
+    /// The target's bounds: the attraction's plus the repulsion, within the robot limit and
+    /// the joint-position guard, rad/s.
+    lo: f64,
+    hi: f64,
 }
 
 impl DriverCore {
@@ -300,6 +397,11 @@ impl DriverCore {
         let mut input = InputParameter::<N>::new(None);
         input.control_interface = ControlInterface::Velocity;
         input.synchronization = Synchronization::None;
+        let mut rate_input = InputParameter::<1>::new(None);
+        rate_input.control_interface = ControlInterface::Velocity;
+        let mut rejoin_input = InputParameter::<N>::new(None);
+        rejoin_input.control_interface = ControlInterface::Position;
+        rejoin_input.synchronization = Synchronization::Time;
         let mut core = Self {
             cfg: cfg.clone(),
             dt_s,
@@ -312,6 +414,16 @@ impl DriverCore {
             ddq: [0.0; N],
             integral: [0.0; N],
             task_time_s: 0.0,
+            rate: 0.0,
+            rate_dot: 0.0,
+            rate_otg: Ruckig::new(None, dt_s),
+            rate_input,
+            rate_traj: Trajectory::new(None),
+            rejoin: None,
+            rejoin_backoff: 0,
+            rejoin_otg: Ruckig::new(None, dt_s),
+            rejoin_input,
+            rejoin_traj: Trajectory::new(None),
             mode: DriveMode::Stopped(StopReason::NoCommand),
             shutdown: false,
         };
@@ -324,6 +436,8 @@ impl DriverCore {
             self.input.max_velocity[j] = self.cfg.velocity_limit_rad_s[j];
             self.input.max_acceleration[j] = self.cfg.acceleration_limit_rad_s2[j];
             self.input.max_jerk[j] = self.cfg.jerk_limit_rad_s3[j];
+            self.rejoin_input.max_acceleration[j] = self.cfg.acceleration_limit_rad_s2[j];
+            self.rejoin_input.max_jerk[j] = self.cfg.jerk_limit_rad_s3[j];
         }
     }
 
@@ -383,6 +497,7 @@ impl DriverCore {
         out.ddq_cmd = [0.0; N];
         out.dq_target = [0.0; N];
         out.time_scale = 0.0;
+        out.rejoining = false;
         out.task_time_s = self.task_time_s;
         out.mode = self.mode;
     }
@@ -422,118 +537,110 @@ impl DriverCore {
         };
 
         let r = task.sample(self.task_time_s);
-        let mut err_sq = 0.0;
+        let (mut err_sq, mut dev_sq) = (0.0, 0.0);
         for j in 0..N {
             out.tracking_error[j] = r.q[j] - input.measured_q[j];
             err_sq += out.tracking_error[j] * out.tracking_error[j];
+            dev_sq += (r.q[j] - self.q[j]).powi(2);
         }
         let mut target = [0.0; N];
         let mut target_acc = [0.0; N];
-        let mut s = 0.0;
+        let mut s;
+        let mut segment = None;
+        self.rejoin_backoff = self.rejoin_backoff.saturating_sub(1);
         if self.mode == DriveMode::Tracking {
-            // Time scaling of the timeline (a departure, see the module docs).
-            let p = self.cfg.pause_error_rad;
-            let g = ((p - err_sq.sqrt()) / (0.5 * p)).clamp(0.0, 1.0);
-            s = self.cfg.speed_scale * g;
             let apf = input.apf.unwrap_or_default();
-            for j in 0..N {
-                let e = out.tracking_error[j];
-                let ff = s * r.dq[j];
-                let de = ff - input.measured_dq[j];
-                let (a, jk) = (
-                    self.cfg.acceleration_limit_rad_s2[j],
-                    self.cfg.jerk_limit_rad_s3[j],
-                );
-                // PID on the tracking error, no faster than a stop within |e| at half the
-                // limits allows (a departure: a linear P term through the jerk-limited
-                // Ruckig stage overshoots and oscillates on large errors).
-                let pid =
-                    self.cfg.kp[j] * e + self.cfg.ki[j] * self.integral[j] + self.cfg.kd[j] * de;
-                let cap = stop_speed(e.abs(), 0.5 * a, 0.5 * jk);
-                // q̇_att: feed-forward plus PID (§5.2.6).
-                let att = ff + pid.clamp(-cap, cap);
-                // eq. 5.16 / 6.3: q̇_t = q̇_att + q̇_rep, limited by eq. 5.8 / 6.1 — the
-                // limits bound the attraction, the repulsion comes on top (module docs).
-                let rep = apf.q_dot_rep[j];
-                let att_limited = att.clamp(apf.q_dot_min[j], apf.q_dot_max[j]);
-                let sum = att_limited + rep;
-                let vmax = self.cfg.velocity_limit_rad_s[j];
-                // Joint-position guard: no faster towards a limit than a stop at half the
-                // limits allows, from where the arm will be once the current velocity and
-                // acceleration have been braked.
-                let lead = self.dq[j].abs() * (2.0 * self.dt_s + self.ddq[j].abs() / jk)
-                    + GUARD_MARGIN_RAD;
-                let (lower, upper) = self.limits[j];
-                let hi = (apf.q_dot_max[j] + rep.max(0.0)).min(vmax).min(stop_speed(
-                    upper - self.q[j] - lead,
-                    0.5 * a,
-                    0.5 * jk,
-                ));
-                let lo = (apf.q_dot_min[j] + rep.min(0.0))
-                    .max(-vmax)
-                    .max(-stop_speed(self.q[j] - lower - lead, 0.5 * a, 0.5 * jk));
-                let v = sum.min(hi).max(lo);
-                // Anti-windup: integrate only while not saturated in e's direction.
-                let saturated =
-                    (sum - v) * e > 0.0 || (att - att_limited) * e > 0.0 || pid.abs() > cap;
-                if !saturated {
-                    let lim = self.cfg.integral_limit_rad[j];
-                    self.integral[j] = (self.integral[j] + e * self.dt_s).clamp(-lim, lim);
-                }
-                target[j] = v;
-                // Feed-forward acceleration of the time-scaled reference (d²q/dt² = s²·q''),
-                // clamped to the two-sided envelope at v (module docs, "Speed limits"):
-                // with it, neither the approach to (v, a_t) nor a_t held to the end of the
-                // cycle nor braking a_t afterwards leaves [lo, hi].
-                let (room_up, room_down) = ((hi - v).max(0.0), (v - lo).max(0.0));
-                let up = accel_envelope(room_up, self.dt_s, jk)
-                    .min((2.0 * jk * room_down).sqrt())
-                    .min(a);
-                let down = accel_envelope(room_down, self.dt_s, jk)
-                    .min((2.0 * jk * room_up).sqrt())
-                    .min(a);
-                let acc = (s * s * r.ddq[j]).clamp(-down, up);
-                target_acc[j] = if on_one_jerk_phase(self.dq[j], self.ddq[j], v, acc, jk) {
-                    0.0
-                } else {
-                    acc
-                };
+            let bounds: [Bounds; N] = std::array::from_fn(|j| self.bounds(j, task, &apf));
+            // Step 7: re-join the path after a large deviation of the commanded state, once
+            // the repulsion has let go.
+            if apf.q_dot_rep.iter().any(|v| *v != 0.0) {
+                self.rejoin = None;
+            } else if self.rejoin.is_some_and(|rj| rj.outgrown(&bounds)) {
+                self.rejoin = None;
+                self.rejoin_backoff = 0;
             }
+            if self.rejoin.is_none()
+                && apf.q_dot_rep.iter().all(|v| *v == 0.0)
+                && self.rejoin_backoff == 0
+                && dev_sq.sqrt() > task.replan_error_rad()
+            {
+                self.rejoin = self.plan_rejoin(task, &bounds);
+                if self.rejoin.is_none() {
+                    self.rejoin_backoff = REJOIN_BACKOFF_CYCLES;
+                }
+            }
+            if let Some(rejoin) = self.rejoin {
+                segment = self.follow_rejoin(rejoin, &bounds);
+            }
+            if let Some((next, tau)) = segment {
+                target = next.dq;
+                s = (tau - self.task_time_s) / self.dt_s;
+                self.rate_dot = 0.0;
+            } else {
+                s = self.track(
+                    input,
+                    &r,
+                    err_sq.sqrt(),
+                    &bounds,
+                    &mut target,
+                    &mut target_acc,
+                );
+            }
+        } else {
+            self.rejoin = None;
+            // Braking to a stop, the reference slows with the arm (as fast as the arm can
+            // brake along the path); at rest, it waits.
+            s = if matches!(self.mode, DriveMode::Stopping(_)) {
+                self.advance_rate(&r, 0.0)
+            } else {
+                self.rate_dot = 0.0;
+                0.0
+            };
         }
+        // A completed re-join arrives with the reference's velocity at full rate.
+        self.rate = if segment.is_some() && self.rejoin.is_none() {
+            self.cfg.speed_scale
+        } else {
+            s
+        };
 
-        // Ruckig velocity interface from the previous commanded state (§5.2.6, §6.2.2).
-        self.input.current_position.copy_from_slice(&self.q);
-        self.input.current_velocity.copy_from_slice(&self.dq);
-        self.input.current_acceleration.copy_from_slice(&self.ddq);
-        self.input.target_velocity.copy_from_slice(&target);
-        self.input.target_acceleration.copy_from_slice(&target_acc);
-        if self.otg.calculate(&self.input, &mut self.traj).is_err() {
-            self.fault(FaultReason::Trajectory, out);
-            return;
+        if let Some((next, tau)) = segment {
+            // The re-join segment is itself a jerk-limited trajectory from the commanded
+            // state: its next sample is the command.
+            self.q = next.q;
+            self.dq = next.dq;
+            self.ddq = next.ddq;
+            self.task_time_s = tau;
+        } else {
+            // Ruckig velocity interface from the previous commanded state (§5.2.6, §6.2.2).
+            self.input.current_position.copy_from_slice(&self.q);
+            self.input.current_velocity.copy_from_slice(&self.dq);
+            self.input.current_acceleration.copy_from_slice(&self.ddq);
+            self.input.target_velocity.copy_from_slice(&target);
+            self.input.target_acceleration.copy_from_slice(&target_acc);
+            if self.otg.calculate(&self.input, &mut self.traj).is_err() {
+                self.fault(FaultReason::Trajectory, out);
+                return;
+            }
+            let Setpoint {
+                q: p,
+                dq: v,
+                ddq: a,
+            } = sample_at(&self.traj, self.dt_s);
+            if !p
+                .iter()
+                .chain(v.iter())
+                .chain(a.iter())
+                .all(|x| x.is_finite())
+            {
+                self.fault(FaultReason::NonFiniteResult, out);
+                return;
+            }
+            self.q = p;
+            self.dq = v;
+            self.ddq = a;
+            self.task_time_s += self.dt_s * s;
         }
-        let mut p = DataArrayOrVec::<f64, N>::Stack([0.0; N]);
-        let mut v = DataArrayOrVec::<f64, N>::Stack([0.0; N]);
-        let mut a = DataArrayOrVec::<f64, N>::Stack([0.0; N]);
-        self.traj.at_time(
-            self.dt_s,
-            &mut Some(&mut p),
-            &mut Some(&mut v),
-            &mut Some(&mut a),
-            &mut None,
-            &mut None,
-        );
-        if !p
-            .iter()
-            .chain(v.iter())
-            .chain(a.iter())
-            .all(|x| x.is_finite())
-        {
-            self.fault(FaultReason::NonFiniteResult, out);
-            return;
-        }
-        self.q.copy_from_slice(&p);
-        self.dq.copy_from_slice(&v);
-        self.ddq.copy_from_slice(&a);
 
         if let DriveMode::Stopping(reason) = self.mode {
             let rest = self.dq.iter().chain(&self.ddq).all(|x| x.abs() <= REST_EPS);
@@ -541,17 +648,335 @@ impl DriverCore {
                 self.dq = [0.0; N];
                 self.ddq = [0.0; N];
                 self.mode = DriveMode::Stopped(reason);
+                // At rest the timeline waits.
+                (s, self.rate, self.rate_dot) = (0.0, 0.0, 0.0);
             }
         }
-        self.task_time_s += self.dt_s * s;
 
         out.q_cmd = self.q;
         out.dq_cmd = self.dq;
         out.ddq_cmd = self.ddq;
         out.dq_target = target;
         out.time_scale = s;
+        out.rejoining = segment.is_some();
         out.task_time_s = self.task_time_s;
         out.loop_index = (self.task_time_s / task.loop_duration_s()).floor() as u64;
         out.mode = self.mode;
     }
+
+    /// Joint `j`'s velocity bounds this cycle (module docs, step 4).
+    fn bounds(&self, j: usize, task: &Task, apf: &ApfTerms) -> Bounds {
+        let planned = self.cfg.speed_scale * task.planned_speed_rad_s()[j];
+        let rep = apf.q_dot_rep[j];
+        let (a, jk) = (
+            self.cfg.acceleration_limit_rad_s2[j],
+            self.cfg.jerk_limit_rad_s3[j],
+        );
+        let att_hi = apf.q_dot_max[j].min(planned);
+        let att_lo = apf.q_dot_min[j].max(-planned);
+        let vmax = self.cfg.velocity_limit_rad_s[j];
+        // Joint-position guard: no faster towards a limit than a stop at half the limits
+        // allows, from where the arm will be once the current velocity and acceleration
+        // have been braked.
+        let lead = self.dq[j].abs() * (2.0 * self.dt_s + self.ddq[j].abs() / jk) + GUARD_MARGIN_RAD;
+        let (lower, upper) = self.limits[j];
+        Bounds {
+            att_lo,
+            att_hi,
+            hi: (att_hi + rep.max(0.0)).min(vmax).min(stop_speed(
+                upper - self.q[j] - lead,
+                0.5 * a,
+                0.5 * jk,
+            )),
+            lo: (att_lo + rep.min(0.0)).max(-vmax).max(-stop_speed(
+                self.q[j] - lower - lead,
+                0.5 * a,
+                0.5 * jk,
+            )),
+        }
+    }
+
+    /// Steps 1–6 of a tracking cycle on the velocity interface: fills the target velocity
+    /// and acceleration, returns the timeline's rate s.
+    fn track(
+        &mut self,
+        input: &DriverInput,
+        r: &TaskPoint,
+        err: f64,
+        bounds: &[Bounds; N],
+        target: &mut [f64; N],
+        target_acc: &mut [f64; N],
+    ) -> f64 {
+        let apf = input.apf.unwrap_or_default();
+        // Step 6, the trajectory supervisor: s follows what the robot is allowed to do.
+        // g(|e|) pauses the timeline while the arm is held off the path; α is the share of
+        // the time-scaled feed-forward that the attraction's bounds allow, so the reference
+        // slows with the APF's limits (scene unknown, proximity, singularity) instead of
+        // running away from an arm that cannot follow it.
+        let p = self.cfg.pause_error_rad;
+        let g = ((p - err) / (0.5 * p)).clamp(0.0, 1.0);
+        let mut alpha = 1.0f64;
+        for (b, dq) in bounds.iter().zip(&r.dq) {
+            let v_ref = self.cfg.speed_scale * dq;
+            if v_ref > 0.0 {
+                alpha = alpha.min(b.att_hi.min(b.hi) / v_ref);
+            } else if v_ref < 0.0 {
+                alpha = alpha.min(b.att_lo.max(b.lo) / v_ref);
+            }
+        }
+        let s = self.advance_rate(r, self.cfg.speed_scale * g * alpha.clamp(0.0, 1.0));
+        let s_dot = self.rate_dot;
+        for j in 0..N {
+            let b = &bounds[j];
+            let e = r.q[j] - input.measured_q[j];
+            let ff = s * r.dq[j];
+            let de = ff - input.measured_dq[j];
+            let (a, jk) = (
+                self.cfg.acceleration_limit_rad_s2[j],
+                self.cfg.jerk_limit_rad_s3[j],
+            );
+            // PID on the tracking error, no faster than a stop within |e| at half the limits
+            // allows (a departure: a linear P term through the jerk-limited Ruckig stage
+            // overshoots and oscillates on large errors).
+            let pid = self.cfg.kp[j] * e + self.cfg.ki[j] * self.integral[j] + self.cfg.kd[j] * de;
+            let cap = stop_speed(e.abs(), 0.5 * a, 0.5 * jk);
+            // q̇_att: feed-forward plus PID (§5.2.6).
+            let att = ff + pid.clamp(-cap, cap);
+            // eq. 5.16 / 6.3: q̇_t = q̇_att + q̇_rep, limited by eq. 5.8 / 6.1 — the limits
+            // (and the planned speed) bound the attraction, the repulsion comes on top.
+            let rep = apf.q_dot_rep[j];
+            let att_limited = att.clamp(b.att_lo, b.att_hi);
+            let sum = att_limited + rep;
+            let v = sum.min(b.hi).max(b.lo);
+            // Anti-windup: integrate only while not saturated in e's direction.
+            let saturated = (sum - v) * e > 0.0 || (att - att_limited) * e > 0.0 || pid.abs() > cap;
+            if !saturated {
+                let lim = self.cfg.integral_limit_rad[j];
+                self.integral[j] = (self.integral[j] + e * self.dt_s).clamp(-lim, lim);
+            }
+            target[j] = v;
+            // Feed-forward acceleration of the time-scaled reference (d²q/dt² = s²·q'' +
+            // ṡ·q'), clamped to the two-sided envelope at v (module docs, "Speed limits"):
+            // with it, neither the approach to (v, a_t) nor a_t held to the end of the cycle
+            // nor braking a_t afterwards leaves [lo, hi].
+            let (room_up, room_down) = ((b.hi - v).max(0.0), (v - b.lo).max(0.0));
+            let up = accel_envelope(room_up, self.dt_s, jk)
+                .min((2.0 * jk * room_down).sqrt())
+                .min(a);
+            let down = accel_envelope(room_down, self.dt_s, jk)
+                .min((2.0 * jk * room_up).sqrt())
+                .min(a);
+            let acc = (s * s * r.ddq[j] + s_dot * r.dq[j]).clamp(-down, up);
+            target_acc[j] = if on_one_jerk_phase(self.dq[j], self.ddq[j], v, acc, jk) {
+                0.0
+            } else {
+                acc
+            };
+        }
+        s
+    }
+
+    /// Moves the timeline's rate one cycle towards `target` (module docs, step 6): returns
+    /// s and leaves ds/dt in `rate_dot`. Time-optimal and jerk-limited (Ruckig's velocity interface on
+    /// s), within the rate changes that keep every joint's reference acceleration ṡ·q̇_ref
+    /// and jerk within its limits — half the acceleration limit when rising, so that the
+    /// arm, resuming, has room to follow; the full limit when falling, as fast as the arm
+    /// can brake along the path.
+    fn advance_rate(&mut self, r: &TaskPoint, target: f64) -> f64 {
+        let (mut acc, mut jerk) = (RATE_ACC_MAX, RATE_JERK_MAX);
+        for j in 0..N {
+            let v = r.dq[j].abs();
+            if v > 0.0 {
+                acc = acc.min(self.cfg.acceleration_limit_rad_s2[j] / v);
+                jerk = jerk.min(self.cfg.jerk_limit_rad_s3[j] / v);
+            }
+        }
+        let input = &mut self.rate_input;
+        input.current_velocity[0] = self.rate;
+        input.current_acceleration[0] = self.rate_dot.clamp(-acc, 0.5 * acc);
+        input.target_velocity[0] = target;
+        input.target_acceleration[0] = 0.0;
+        input.max_acceleration[0] = 0.5 * acc;
+        input.min_acceleration = Some(DataArrayOrVec::Stack([-acc]));
+        input.max_jerk[0] = jerk;
+        let (s, s_dot) = match self.rate_otg.calculate(input, &mut self.rate_traj) {
+            Ok(_) => {
+                let mut v = DataArrayOrVec::<f64, 1>::Stack([0.0]);
+                let mut a = DataArrayOrVec::<f64, 1>::Stack([0.0]);
+                self.rate_traj.at_time(
+                    self.dt_s,
+                    &mut None,
+                    &mut Some(&mut v),
+                    &mut Some(&mut a),
+                    &mut None,
+                    &mut None,
+                );
+                (v[0], a[0])
+            }
+            // No profile (rounding at a degenerate state): the rate takes its target at once.
+            Err(_) => (target, 0.0),
+        };
+        let (s, s_dot) = if s.is_finite() && s_dot.is_finite() {
+            (s.clamp(0.0, 1.0), s_dot)
+        } else {
+            (target, 0.0)
+        };
+        self.rate_dot = s_dot;
+        s
+    }
+
+    /// Plans a re-join segment (module docs, step 7): from the commanded state to a point
+    /// of the path ahead on the current move, arriving with the reference's velocity and
+    /// acceleration at `speed_scale`, time-optimal and jerk-limited within the attraction's
+    /// bounds (at most the planned speed). Of the points from the one nearest the commanded
+    /// position to [`REJOIN_HORIZON_S`] beyond it, it takes the one that costs the task
+    /// least time: the segment's duration less the task time it covers. `None` when Ruckig
+    /// finds no segment (e.g. the APF's limits exclude the target velocity).
+    fn plan_rejoin(&mut self, task: &Task, bounds: &[Bounds; N]) -> Option<Rejoin> {
+        let from = self.task_time_s;
+        let end = task.move_end_s(from);
+        let distance = |t: f64| {
+            let q = task.sample(t).q;
+            (0..N).map(|j| (q[j] - self.q[j]).powi(2)).sum::<f64>()
+        };
+        let (mut nearest, mut best_d) = (from, distance(from));
+        let step = REJOIN_SEARCH_CYCLES * self.dt_s;
+        let mut k = 1.0;
+        while from + k * step < end {
+            let t = from + k * step;
+            let d = distance(t);
+            if d < best_d {
+                (nearest, best_d) = (t, d);
+            }
+            k += 1.0;
+        }
+        if distance(end) < best_d {
+            nearest = end;
+        }
+        let sc = self.cfg.speed_scale;
+        let mut min_velocity = [0.0; N];
+        for j in 0..N {
+            self.rejoin_input.current_position[j] = self.q[j];
+            self.rejoin_input.current_velocity[j] = self.dq[j];
+            self.rejoin_input.current_acceleration[j] = self.ddq[j];
+            self.rejoin_input.max_velocity[j] = bounds[j].att_hi;
+            min_velocity[j] = bounds[j].att_lo;
+        }
+        self.rejoin_input.min_velocity = Some(DataArrayOrVec::Stack(min_velocity));
+        let last = end.min(nearest + REJOIN_HORIZON_S);
+        let mut best: Option<(f64, f64)> = None;
+        for k in 0..=REJOIN_CANDIDATES {
+            let to = nearest + (last - nearest) * k as f64 / REJOIN_CANDIDATES as f64;
+            if let Some(duration) = self.rejoin_to(task, to, sc) {
+                let lost = duration - (to - from) / sc;
+                if best.is_none_or(|(_, l)| lost < l) {
+                    best = Some((to, lost));
+                }
+            }
+            if last <= nearest {
+                break;
+            }
+        }
+        let (to, _) = best?;
+        let duration_s = self.rejoin_to(task, to, sc)?;
+        self.integral = [0.0; N];
+        Some(Rejoin {
+            elapsed_s: 0.0,
+            duration_s,
+            from_tau_s: from,
+            to_tau_s: to,
+            att_lo: min_velocity,
+            att_hi: std::array::from_fn(|j| bounds[j].att_hi),
+        })
+    }
+
+    /// Plans the re-join segment to the path point at task time `to` into `rejoin_traj`;
+    /// its duration, s, or `None` when Ruckig finds none.
+    fn rejoin_to(&mut self, task: &Task, to: f64, sc: f64) -> Option<f64> {
+        let r = task.sample(to);
+        for j in 0..N {
+            self.rejoin_input.target_position[j] = r.q[j];
+            self.rejoin_input.target_velocity[j] = sc * r.dq[j];
+            self.rejoin_input.target_acceleration[j] = sc * sc * r.ddq[j];
+        }
+        self.rejoin_otg
+            .calculate(&self.rejoin_input, &mut self.rejoin_traj)
+            .ok()?;
+        let duration = self.rejoin_traj.get_duration();
+        duration.is_finite().then_some(duration)
+    }
+
+    /// The next sample of the re-join segment (position, velocity, acceleration, task time)
+    /// if its velocity respects this cycle's bounds; otherwise the segment is dropped and
+    /// the velocity interface takes over from the commanded state.
+    fn follow_rejoin(
+        &mut self,
+        mut rejoin: Rejoin,
+        bounds: &[Bounds; N],
+    ) -> Option<(Setpoint, f64)> {
+        let t = (rejoin.elapsed_s + self.dt_s).min(rejoin.duration_s);
+        let next = sample_at(&self.rejoin_traj, t);
+        let (p, v, a) = (next.q, next.dq, next.ddq);
+        let within = (0..N).all(|j| {
+            v[j] <= bounds[j].hi + REJOIN_TOL_RAD_S && v[j] >= bounds[j].lo - REJOIN_TOL_RAD_S
+        });
+        let finite = p.iter().chain(&v).chain(&a).all(|x| x.is_finite());
+        if !(within && finite) {
+            self.rejoin = None;
+            self.rejoin_backoff = REJOIN_BACKOFF_CYCLES;
+            return None;
+        }
+        rejoin.elapsed_s = t;
+        let done = t >= rejoin.duration_s;
+        let share = if done { 1.0 } else { t / rejoin.duration_s };
+        let tau = rejoin.from_tau_s + (rejoin.to_tau_s - rejoin.from_tau_s) * share;
+        self.rejoin = (!done).then_some(rejoin);
+        Some((next, tau))
+    }
 }
+
+/// A commanded state: positions, velocities and accelerations.
+#[derive(Clone, Copy, Debug)]
+struct Setpoint {
+    q: [f64; N],
+    dq: [f64; N],
+    ddq: [f64; N],
+}
+
+/// The state of `traj` at `t`.
+fn sample_at(traj: &Trajectory<N>, t: f64) -> Setpoint {
+    let mut p = DataArrayOrVec::<f64, N>::Stack([0.0; N]);
+    let mut v = DataArrayOrVec::<f64, N>::Stack([0.0; N]);
+    let mut a = DataArrayOrVec::<f64, N>::Stack([0.0; N]);
+    traj.at_time(
+        t,
+        &mut Some(&mut p),
+        &mut Some(&mut v),
+        &mut Some(&mut a),
+        &mut None,
+        &mut None,
+    );
+    let mut out = Setpoint {
+        q: [0.0; N],
+        dq: [0.0; N],
+        ddq: [0.0; N],
+    };
+    out.q.copy_from_slice(&p);
+    out.dq.copy_from_slice(&v);
+    out.ddq.copy_from_slice(&a);
+    out
+}
+
+/// Bounds on the timeline rate's change while the reference stands still (no joint
+/// limits the rate then), 1/s² and 1/s³.
+const RATE_ACC_MAX: f64 = 100.0;
+const RATE_JERK_MAX: f64 = 1e4;
+
+/// Cycles between two path points the re-join's nearest-point search compares.
+const REJOIN_SEARCH_CYCLES: f64 = 4.0;
+
+/// How far beyond the nearest path point a re-join may aim, task s.
+const REJOIN_HORIZON_S: f64 = 1.0;
+
+/// Intervals between the re-join targets compared, from the nearest point to the horizon.
+const REJOIN_CANDIDATES: usize = 8;

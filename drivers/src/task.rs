@@ -57,6 +57,10 @@ pub struct TaskConfig {
     pub dwell_s: f64,
     /// Tool length along the flange z axis, m (the TCP the waypoints place).
     pub tcp_offset_m: f64,
+    /// Tracking-error norm, rad, beyond which the driver re-joins the path with a
+    /// jerk-limited segment at no more than the planned speed instead of letting the PID
+    /// close the gap (issue 18; see `DriverCore`), in `(0, 1]`.
+    pub replan_error_rad: f64,
     /// The waypoints, visited in order after `home`.
     pub waypoints: Vec<WaypointConfig>,
 }
@@ -105,6 +109,7 @@ impl Default for TaskConfig {
             reference_margin: 0.2,
             dwell_s: 0.1,
             tcp_offset_m: 0.0,
+            replan_error_rad: 0.05,
             waypoints,
         }
     }
@@ -245,6 +250,10 @@ impl TaskConfig {
                 "must lie in [-1, 1]",
             ));
         }
+        let r = self.replan_error_rad;
+        if !(r.is_finite() && r > 0.0 && r <= 1.0) {
+            return Err(out("replan_error_rad".into(), r, "must lie in (0, 1]"));
+        }
         if self.waypoints.is_empty() {
             return Err(TaskBuildError::NoWaypoints);
         }
@@ -314,6 +323,7 @@ pub struct Task {
     loop_s: f64,
     limits: [(f64, f64); N],
     planned_speed: [f64; N],
+    replan_error_rad: f64,
 }
 
 /// `q` with each joint moved by whole turns (within the limits) as close as possible to
@@ -459,12 +469,18 @@ impl Task {
             segments,
             loop_s: start_s,
             limits: joint_limits,
-            planned_speed: std::array::from_fn(|j| share * limits.velocity_limit_rad_s[j]),
+            planned_speed: std::array::from_fn(|j| {
+                cfg.speed_scale * limits.velocity_limit_rad_s[j]
+            }),
+            replan_error_rad: cfg.replan_error_rad,
         })
     }
 
-    /// The speed each joint's reference is planned within: `limit_share` × the driver's
-    /// `velocity_limit_rad_s`, rad/s (before `driver.speed_scale`).
+    /// The speed the task may drive each joint at: `task.speed_scale` × the driver's
+    /// `velocity_limit_rad_s`, rad/s (before `driver.speed_scale`). The reference itself
+    /// is planned within `limit_share` ≤ `speed_scale`, so above 1 − `reference_margin`
+    /// the difference is the PID's room to catch up a lag; the driver caps the attraction
+    /// at this speed, and only the repulsion drives a joint faster (issue 18).
     #[must_use]
     pub fn planned_speed_rad_s(&self) -> &[f64; N] {
         &self.planned_speed
@@ -474,16 +490,8 @@ impl Task {
     /// negative times read as 0). Allocates nothing.
     #[must_use]
     pub fn sample(&self, t_s: f64) -> TaskPoint {
-        let t = if t_s.is_finite() { t_s.max(0.0) } else { 0.0 };
-        let loops = (t / self.loop_s).floor();
-        let tau = (t - loops * self.loop_s).clamp(0.0, self.loop_s);
-        // Last segment starting at or before tau.
-        let i = self
-            .segments
-            .partition_point(|s| s.start_s <= tau)
-            .saturating_sub(1);
+        let (loops, i, local) = self.locate(t_s);
         let seg = &self.segments[i];
-        let local = tau - seg.start_s;
         let mut point = TaskPoint {
             loop_index: loops as u64,
             ..TaskPoint::default()
@@ -510,6 +518,41 @@ impl Task {
         point.ddq.copy_from_slice(&a);
         point.waypoint = (i + 1) % self.segments.len();
         point
+    }
+
+    /// (completed loops, segment index, time into the segment) at task time `t_s`, read as
+    /// [`Task::sample`] reads it.
+    fn locate(&self, t_s: f64) -> (f64, usize, f64) {
+        let t = if t_s.is_finite() { t_s.max(0.0) } else { 0.0 };
+        let loops = (t / self.loop_s).floor();
+        let tau = (t - loops * self.loop_s).clamp(0.0, self.loop_s);
+        // Last segment starting at or before tau.
+        let i = self
+            .segments
+            .partition_point(|s| s.start_s <= tau)
+            .saturating_sub(1);
+        (loops, i, tau - self.segments[i].start_s)
+    }
+
+    /// The task time, on the same unwrapped timeline as `t_s`, at which the move that `t_s`
+    /// lies in reaches its waypoint; `t_s` itself during a dwell. The driver's re-join
+    /// looks for the nearest point of the path in `[t_s, move_end_s(t_s)]`, so it never
+    /// skips a waypoint or shortens a dwell.
+    #[must_use]
+    pub fn move_end_s(&self, t_s: f64) -> f64 {
+        let (_, i, local) = self.locate(t_s);
+        let seg = &self.segments[i];
+        if local < seg.dwell_s {
+            return t_s;
+        }
+        t_s + (seg.dwell_s + seg.traj.get_duration() - local).max(0.0)
+    }
+
+    /// `task.replan_error_rad`: the tracking-error norm beyond which the driver re-joins
+    /// the path with a planned segment, rad.
+    #[must_use]
+    pub fn replan_error_rad(&self) -> f64 {
+        self.replan_error_rad
     }
 
     /// Duration of one loop, s.

@@ -262,16 +262,20 @@ fn run_stop(
     let dt = 1.0 / cfg.rate_hz;
     let mut out = DriverOutput::default();
     let mut prev_ddq = None::<[f64; 6]>;
-    let frozen = core_task_time(core, robot, task, stamp, &mut out);
+    let mut tau = core_task_time(core, robot, task, stamp, &mut out);
+    let mut rate = out.time_scale;
     let mut steps = 0;
     loop {
         let before = out.ddq_cmd;
         robot.step(core, task, Some(free(stamp)), &mut out);
         steps += 1;
-        assert_eq!(
-            out.task_time_s, frozen,
-            "the timeline is frozen while stopping"
+        // The reference brakes with the arm (issue 18): its rate only falls, to 0 at rest.
+        assert!(
+            out.time_scale <= rate + 1e-12 && out.task_time_s >= tau,
+            "the timeline slows while stopping: rate {} after {rate}",
+            out.time_scale
         );
+        (tau, rate) = (out.task_time_s, out.time_scale);
         for j in 0..6 {
             assert!(out.dq_cmd[j].abs() <= cfg.velocity_limit_rad_s[j] + 1e-9);
             assert!(out.ddq_cmd[j].abs() <= cfg.acceleration_limit_rad_s2[j] + 1e-9);
@@ -298,11 +302,13 @@ fn run_stop(
         );
     }
     assert_eq!(out.dq_cmd, [0.0; 6]);
+    assert_eq!(out.time_scale, 0.0);
     assert!(core.is_stopped());
     StopStats { stop_steps: steps }
 }
 
-/// The task time now (one probe step would change state, so read it from the last output).
+/// The task time after the first stale step (one probe step would change state, so run it
+/// and read it from its output).
 fn core_task_time(
     core: &mut DriverCore,
     robot: &mut Ideal,
@@ -310,7 +316,6 @@ fn core_task_time(
     stamp: u64,
     out: &mut DriverOutput,
 ) -> f64 {
-    // The first stale step already freezes the timeline: run it and return its time.
     robot.step(core, task, Some(free(stamp)), out);
     out.task_time_s
 }
@@ -361,13 +366,15 @@ fn stale_command_stops_within_limits_and_resumes_on_fresh_commands() {
         stats.stop_steps > 10,
         "a jerk-limited stop from > 1 rad/s takes time"
     );
-    // Stays stopped while stale.
+    // Stays stopped while stale, the timeline frozen.
+    robot.step(&mut core, &task, Some(free(stamp)), &mut o);
+    let frozen = o.task_time_s;
     for _ in 0..200 {
         robot.step(&mut core, &task, Some(free(stamp)), &mut o);
         assert_eq!(o.mode, DriveMode::Stopped(StopReason::StaleCommand));
         assert_eq!(o.dq_cmd, [0.0; 6]);
+        assert_eq!(o.task_time_s, frozen);
     }
-    let frozen = o.task_time_s;
     // Fresh commands: tracking again, smoothly back to the reference, timeline resumes.
     let mut prev = o;
     let mut max_jump: f64 = 0.0;
@@ -495,11 +502,18 @@ fn live_speed_scale_slows_the_timeline() {
     };
     core.apply_config(&live).unwrap();
     assert_eq!(core.config().rate_hz, 500.0);
-    let t0 = out.task_time_s;
-    for _ in 0..500 {
+    // The rate falls to the new scale within 0.2 s (as fast as the joints can brake along
+    // the path), then the timeline runs at a quarter of wall time.
+    let mut t0 = 0.0;
+    for k in 0..600 {
         let s = robot.t_ns;
         robot.step(&mut core, &task, Some(free(s)), &mut out);
-        assert!(out.time_scale <= 0.25);
+        if k == 99 {
+            t0 = out.task_time_s;
+        }
+        if k >= 100 {
+            assert!(out.time_scale <= 0.25 + 1e-12, "{k}: {}", out.time_scale);
+        }
     }
     assert!(
         (out.task_time_s - t0 - 0.25).abs() < 0.01,

@@ -1,6 +1,7 @@
 //! No heap allocation in `DriverCore::step` (nor in the simulated backend's read/write)
 //! after construction: a counting global allocator over >= 10 000 cycles of tracking, a
-//! stale-command stop, a resume, live retuning and a shutdown stop.
+//! stale-command stop, a resume, live retuning, a repulsion and its re-join segment, and a
+//! shutdown stop.
 #![allow(clippy::needless_range_loop)] // joint-indexed math over several arrays
 
 mod common;
@@ -32,6 +33,7 @@ fn driver_cycle_allocates_nothing_after_warm_up() {
     let mut state = RobotState::default();
     let mut out = DriverOutput::default();
     let mut modes = [0usize; 4]; // tracking, stopping(stale), stopped(stale), stopped(shutdown)
+    let mut rejoining = 0usize;
     let mut last_fresh = 0u64;
     let total = 14_000u64;
     let mut cycle = |k: u64| {
@@ -47,11 +49,16 @@ fn driver_cycle_allocates_nothing_after_warm_up() {
             core.request_stop();
         }
         robot.read(t_ns, dt, &mut state).unwrap();
+        let mut apf = free(last_fresh);
+        // Cycles 8000..8250: a repulsion pushes the arm off the path, then a re-join.
+        if (8000..8250).contains(&k) {
+            apf.q_dot_rep = [0.3, -0.3, 0.4, 0.0, 0.0, 0.0];
+        }
         let input = DriverInput {
             t_ns,
             measured_q: state.q,
             measured_dq: state.dq,
-            apf: Some(free(last_fresh)),
+            apf: Some(apf),
         };
         core.step(&task, &input, &mut out);
         let cmd = RobotCommand {
@@ -60,6 +67,7 @@ fn driver_cycle_allocates_nothing_after_warm_up() {
             ddq: out.ddq_cmd,
         };
         robot.write(t_ns, dt, &cmd).unwrap();
+        rejoining += usize::from(out.rejoining);
         match out.mode {
             DriveMode::Tracking => modes[0] += 1,
             DriveMode::Stopping(StopReason::StaleCommand) => modes[1] += 1,
@@ -73,8 +81,10 @@ fn driver_cycle_allocates_nothing_after_warm_up() {
     // main thread allocate as it starts waiting for this test).
     (0..100).for_each(&mut cycle);
     let ((), allocations) = count_thread_allocations(|| (100..total).for_each(&mut cycle));
-    println!("modes {modes:?}, allocations {allocations}");
+    println!("modes {modes:?}, re-join cycles {rejoining}, allocations {allocations}");
     assert!(modes.iter().all(|m| *m > 0), "every phase ran: {modes:?}");
+    // After the repulsion the arm re-joins the path with a planned segment.
+    assert!(rejoining > 0);
     assert!(modes[0] > 10_000);
     assert_eq!(allocations, 0);
 }

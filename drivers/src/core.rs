@@ -19,10 +19,13 @@
 //!    clamped, the attraction cancels the repulsion and a held arm yields only
 //!    |q̇_rep|/Kp), then to ±`velocity_limit_rad_s`, then a joint-position guard (a departure: the
 //!    thesis leaves the position limits to Ruckig) that lowers the speed towards a joint
-//!    limit to what can still stop before it. The attraction is also clamped to ± the
-//!    task's planned speed `driver.speed_scale` × [`Task::planned_speed_rad_s`] (issue 18):
-//!    catching up never drives a joint faster than the task was planned at; only the
-//!    repulsion does.
+//!    limit to what can still stop before it. Outside repulsion the attraction is also
+//!    clamped to ± the task's planned speed `driver.speed_scale` ×
+//!    [`Task::planned_speed_rad_s`] (issue 18): catching up never drives a joint faster
+//!    than the task was planned at. While some joint is repelled the attraction keeps its
+//!    strength (it holds the arm against the push, within the APF's limits; held to the
+//!    planned speed, it let the DLS-APF's repulsion push the arm through the wrist
+//!    singular set in 40 of the 100 `random` runs instead of 15).
 //! 5. Ruckig's velocity interface, from the previous *commanded* state (q, q̇, q̈) to q̇_t
 //!    with the jerk and acceleration limits (§5.2.6, §6.2.2), each joint time-optimal on
 //!    its own (no time synchronisation, so a small correction on one joint is not slowed
@@ -550,17 +553,18 @@ impl DriverCore {
         self.rejoin_backoff = self.rejoin_backoff.saturating_sub(1);
         if self.mode == DriveMode::Tracking {
             let apf = input.apf.unwrap_or_default();
-            let bounds: [Bounds; N] = std::array::from_fn(|j| self.bounds(j, task, &apf));
+            let repelled = apf.q_dot_rep.iter().any(|v| *v != 0.0);
+            let bounds: [Bounds; N] = std::array::from_fn(|j| self.bounds(j, task, &apf, repelled));
             // Step 7: re-join the path after a large deviation of the commanded state, once
             // the repulsion has let go.
-            if apf.q_dot_rep.iter().any(|v| *v != 0.0) {
+            if repelled {
                 self.rejoin = None;
             } else if self.rejoin.is_some_and(|rj| rj.outgrown(&bounds)) {
                 self.rejoin = None;
                 self.rejoin_backoff = 0;
             }
             if self.rejoin.is_none()
-                && apf.q_dot_rep.iter().all(|v| *v == 0.0)
+                && !repelled
                 && self.rejoin_backoff == 0
                 && dev_sq.sqrt() > task.replan_error_rad()
             {
@@ -664,9 +668,14 @@ impl DriverCore {
         out.mode = self.mode;
     }
 
-    /// Joint `j`'s velocity bounds this cycle (module docs, step 4).
-    fn bounds(&self, j: usize, task: &Task, apf: &ApfTerms) -> Bounds {
-        let planned = self.cfg.speed_scale * task.planned_speed_rad_s()[j];
+    /// Joint `j`'s velocity bounds this cycle (module docs, step 4); `repelled`: some
+    /// joint's repulsion is non-zero, and the attraction is not held to the planned speed.
+    fn bounds(&self, j: usize, task: &Task, apf: &ApfTerms, repelled: bool) -> Bounds {
+        let planned = if repelled {
+            f64::INFINITY
+        } else {
+            self.cfg.speed_scale * task.planned_speed_rad_s()[j]
+        };
         let rep = apf.q_dot_rep[j];
         let (a, jk) = (
             self.cfg.acceleration_limit_rad_s2[j],

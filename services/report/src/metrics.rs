@@ -176,13 +176,14 @@ pub struct Metrics {
     pub max_speed_ratio: f64,
     /// Largest `|dq_cmd[j]| / planned_speed_rad_s[j]` over joints and the samples without
     /// repulsion: how much faster than planned the arm is driven by the task itself, e.g.
-    /// catching up after being held back (issue 18; ≤ 1.05 is no sprint). 0 without such
-    /// samples.
+    /// catching up after being held back (issue 18; ≤ 1.05 is no sprint). A joint that the
+    /// repulsion drove beyond its planned speed counts as repelled until it is back within
+    /// it (the brake from the repulsion's speed is the repulsion's). 0 without such samples.
     #[serde(serialize_with = "ser_f64")]
     pub max_speed_ratio_task: f64,
     /// Largest `|dq_cmd[j]| / planned_speed_rad_s[j]` over joints and the samples with
-    /// repulsion: the speed the repulsion itself demands, reported apart (issue 18). 0
-    /// without such samples.
+    /// repulsion (and the brakes from it, see `max_speed_ratio_task`): the speed the
+    /// repulsion itself demands, reported apart (issue 18). 0 without such samples.
     #[serde(serialize_with = "ser_f64")]
     pub max_speed_ratio_repulsion: f64,
     /// How far beyond its planned speed the arm comes back after being held back:
@@ -261,6 +262,7 @@ impl Metrics {
         let mut repulsion_events = 0u64;
         let mut last_repulsion_t_s = f64::NEG_INFINITY;
         let mut time_lost_s = 0.0f64;
+        let mut tail = [false; N];
         let mut tcp_max_displacement_m = 0.0f64;
         let mut final_tcp_error_m = f64::NAN;
         let mut joint_limit_violations = 0u64;
@@ -304,7 +306,11 @@ impl Metrics {
                 max_speed_ratio =
                     max_speed_ratio.max(s.dq_cmd[j].abs() / meta.velocity_limit_rad_s[j]);
                 let planned = s.dq_cmd[j].abs() / meta.planned_speed_rad_s[j];
-                if repelled {
+                // A joint the repulsion drove beyond its planned speed brakes from there
+                // once it lets go: that tail is the repulsion's, until the joint is back
+                // within its planned speed.
+                tail[j] = planned > 1.0 && (repelled || tail[j]);
+                if repelled || tail[j] {
                     max_speed_ratio_repulsion = max_speed_ratio_repulsion.max(planned);
                 } else {
                     max_speed_ratio_task = max_speed_ratio_task.max(planned);
@@ -761,11 +767,31 @@ pub(crate) mod tests {
             if (210..230).contains(&k) {
                 s.time_scale = 0.5;
             }
+            // Joint 1 brakes from the repulsion's 1.6 over 3 samples (the repulsion's tail),
+            // then a sprint back to 1.2 × planned after it was within its plan (k 214).
+            match k {
+                210 => s.dq_cmd[1] = 1.4,
+                211 => s.dq_cmd[1] = 1.2,
+                212 => s.dq_cmd[1] = 1.01,
+                213 => s.dq_cmd[1] = 0.9,
+                214 => s.dq_cmd[1] = 1.02,
+                _ => {}
+            }
         }
         let m = Metrics::from_trace(&t, &Thresholds::default());
         assert!(close(m.max_speed_ratio_repulsion, 1.6));
         assert!(close(m.max_speed_ratio_task, 1.08));
         assert!(close(m.resume_overshoot, 0.03), "{}", m.resume_overshoot);
+        // The tail (k 210..213, up to 1.4) is the repulsion's; a sprint once the joint was
+        // back within its plan is the task's.
+        t.samples[214].dq_cmd[1] = 1.3;
+        let sprint = Metrics::from_trace(&t, &Thresholds::default());
+        assert!(
+            close(sprint.resume_overshoot, 0.3),
+            "{}",
+            sprint.resume_overshoot
+        );
+        t.samples[214].dq_cmd[1] = 1.02;
         assert_eq!(m.repulsion_events, 2);
         // Lost: 30 samples at rate 0 (0.30 s) + 20 at half rate (0.10 s), over 2 events.
         let lost = m.time_lost_per_repulsion_s.unwrap();

@@ -23,6 +23,25 @@ struct After {
     progress_s: f64,
     /// Waypoints reached, in order, after the release.
     waypoints: Vec<usize>,
+    /// Waypoints of the task's loop.
+    loop_waypoints: usize,
+}
+
+impl After {
+    /// Issue 18's bound after the release: every joint at most 1.05 × its planned speed at
+    /// every cycle; and the task goes on (more than 3 s of task time in 4 s), back on its
+    /// path, no waypoint skipped.
+    fn assert_resumed(&self, what: &str) {
+        println!("{what}: {self:?}");
+        assert!(self.max_ratio <= 1.05, "{what}: {self:?}");
+        assert!(self.progress_s > 3.0, "{what}: {self:?}");
+        assert!(self.final_error < 0.02, "{what}: {self:?}");
+        let in_order = self
+            .waypoints
+            .windows(2)
+            .all(|w| w[1] == (w[0] + 1) % self.loop_waypoints);
+        assert!(in_order, "{what}: {self:?}");
+    }
 }
 
 fn norm(v: &[f64; 6]) -> f64 {
@@ -36,7 +55,7 @@ fn run(
     hold_s: f64,
     after_s: f64,
     episode: impl Fn(ApfTerms) -> Option<ApfTerms>,
-) -> (After, Task, [f64; 6]) {
+) -> After {
     let cfg = DriverConfig::default();
     let (task, tc): (Task, TaskConfig) = setup(&cfg);
     let planned: [f64; 6] =
@@ -50,7 +69,10 @@ fn run(
             .map(|j| out.dq_cmd[j].abs() / planned[j])
             .fold(0.0, f64::max)
     };
-    let mut after = After::default();
+    let mut after = After {
+        loop_waypoints: task.joint_waypoints().len(),
+        ..After::default()
+    };
     let mut last_stamp = 0;
     for _ in 0..cycles(lead_s) {
         let t = robot.t_ns;
@@ -90,12 +112,7 @@ fn run(
         }
     }
     after.progress_s = out.task_time_s - tau0;
-    (after, task, planned)
-}
-
-/// Every waypoint index in `seen` follows the one before it on the loop: none was skipped.
-fn in_order(seen: &[usize], count: usize) -> bool {
-    seen.windows(2).all(|w| w[1] == (w[0] + 1) % count)
+    after
 }
 
 /// The episode starts at these task times: standing, accelerating, at full speed, braking.
@@ -103,26 +120,18 @@ const LEADS_S: [f64; 8] = [0.3, 0.9, 1.6, 2.4, 3.1, 4.2, 5.5, 7.0];
 
 #[test]
 fn limits_clamped_to_a_tenth_then_released_resume_at_the_planned_speed() {
+    let cfg = DriverConfig::default();
     for lead in LEADS_S {
-        let (after, task, _) = run(lead, 0.5, 4.0, |mut apf| {
-            let cfg = DriverConfig::default();
+        let after = run(lead, 0.5, 4.0, |mut apf| {
             for j in 0..6 {
                 apf.q_dot_max[j] = 0.1 * cfg.velocity_limit_rad_s[j];
                 apf.q_dot_min[j] = -0.1 * cfg.velocity_limit_rad_s[j];
             }
             Some(apf)
         });
-        println!("limits from {lead} s: {after:?}");
         // Held to a tenth of the limits, a fifth of the planned speed.
         assert!(after.max_ratio_during <= 0.2 + 1e-9, "{lead}: {after:?}");
-        assert!(after.max_ratio <= 1.05, "{lead}: {after:?}");
-        // The task goes on and stays on its path.
-        assert!(after.progress_s > 3.0, "{lead}: {after:?}");
-        assert!(after.final_error < 0.02, "{lead}: {after:?}");
-        assert!(
-            in_order(&after.waypoints, task.joint_waypoints().len()),
-            "{lead}: {after:?}"
-        );
+        after.assert_resumed(&format!("limits from {lead} s"));
     }
 }
 
@@ -130,19 +139,11 @@ fn limits_clamped_to_a_tenth_then_released_resume_at_the_planned_speed() {
 fn a_repulsion_episode_rejoins_the_path_at_the_planned_speed() {
     let mut rejoins = 0;
     for lead in LEADS_S {
-        let (after, task, _) = run(lead, 0.5, 4.0, |mut apf| {
+        let after = run(lead, 0.5, 4.0, |mut apf| {
             apf.q_dot_rep = [0.3, -0.3, 0.4, 0.0, 0.0, 0.0];
             Some(apf)
         });
-        println!("repulsion from {lead} s: {after:?}");
-        // Once the repulsion lets go, nothing exceeds the plan.
-        assert!(after.max_ratio <= 1.05, "{lead}: {after:?}");
-        assert!(after.progress_s > 3.0, "{lead}: {after:?}");
-        assert!(after.final_error < 0.02, "{lead}: {after:?}");
-        assert!(
-            in_order(&after.waypoints, task.joint_waypoints().len()),
-            "{lead}: {after:?}"
-        );
+        after.assert_resumed(&format!("repulsion from {lead} s"));
         rejoins += usize::from(after.rejoined);
     }
     // Pushed 0.15–0.25 rad off the path, the arm re-joins with a segment every time.
@@ -152,14 +153,6 @@ fn a_repulsion_episode_rejoins_the_path_at_the_planned_speed() {
 #[test]
 fn a_stop_and_resume_comes_back_at_the_planned_speed() {
     for lead in LEADS_S {
-        let (after, task, _) = run(lead, 0.5, 4.0, |_| None);
-        println!("stop from {lead} s: {after:?}");
-        assert!(after.max_ratio <= 1.05, "{lead}: {after:?}");
-        assert!(after.progress_s > 3.0, "{lead}: {after:?}");
-        assert!(after.final_error < 0.02, "{lead}: {after:?}");
-        assert!(
-            in_order(&after.waypoints, task.joint_waypoints().len()),
-            "{lead}: {after:?}"
-        );
+        run(lead, 0.5, 4.0, |_| None).assert_resumed(&format!("stop from {lead} s"));
     }
 }

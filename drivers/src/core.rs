@@ -359,8 +359,8 @@ const REJOIN_REPLAN_MARGIN_RAD_S: f64 = 0.01;
 /// Cycles between two re-join attempts after one failed or was cut off.
 const REJOIN_BACKOFF_CYCLES: u32 = 10;
 
-/// Tolerance of the per-cycle check that a re-join segment's velocity respects the
-/// cycle's bounds, rad/s.
+/// Tolerance of the per-cycle check that a re-join segment's state respects the cycle's
+/// bounds, rad/s.
 const REJOIN_TOL_RAD_S: f64 = 1e-9;
 
 /// The per-joint velocity bounds of one tracking cycle (module docs, steps 4 and 6).
@@ -915,8 +915,8 @@ impl DriverCore {
         duration.is_finite().then_some(duration)
     }
 
-    /// The next sample of the re-join segment (position, velocity, acceleration, task time)
-    /// if its velocity respects this cycle's bounds; otherwise the segment is dropped and
+    /// The next sample of the re-join segment (its state and task time) if that state
+    /// respects this cycle's bounds (Φ ≤ hi, Ψ ≥ lo); otherwise the segment is dropped and
     /// the velocity interface takes over from the commanded state.
     fn follow_rejoin(
         &mut self,
@@ -926,8 +926,16 @@ impl DriverCore {
         let t = (rejoin.elapsed_s + self.dt_s).min(rejoin.duration_s);
         let next = sample_at(&self.rejoin_traj, t);
         let (p, v, a) = (next.q, next.dq, next.ddq);
+        // The core's invariant (module docs, "Speed limits"): braking the acceleration at
+        // full jerk must end within the bounds, Ψ ≥ lo and Φ ≤ hi — a velocity just inside
+        // them with an acceleration towards one would carry past it after a drop.
         let within = (0..N).all(|j| {
-            v[j] <= bounds[j].hi + REJOIN_TOL_RAD_S && v[j] >= bounds[j].lo - REJOIN_TOL_RAD_S
+            let brake = 0.5 * a[j] * a[j] / self.cfg.jerk_limit_rad_s3[j];
+            let (phi, psi) = (
+                v[j] + brake * f64::from(a[j] > 0.0),
+                v[j] - brake * f64::from(a[j] < 0.0),
+            );
+            phi <= bounds[j].hi + REJOIN_TOL_RAD_S && psi >= bounds[j].lo - REJOIN_TOL_RAD_S
         });
         let finite = p.iter().chain(&v).chain(&a).all(|x| x.is_finite());
         if !(within && finite) {

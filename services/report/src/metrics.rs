@@ -178,7 +178,8 @@ pub struct Metrics {
     /// repulsion: how much faster than planned the arm is driven by the task itself, e.g.
     /// catching up after being held back (issue 18; ≤ 1.05 is no sprint). A joint that the
     /// repulsion drove beyond its planned speed counts as repelled until it is back within
-    /// it (the brake from the repulsion's speed is the repulsion's). 0 without such samples.
+    /// it and no longer speeding up from it (the repulsion's momentum is the repulsion's).
+    /// 0 without such samples.
     #[serde(serialize_with = "ser_f64")]
     pub max_speed_ratio_task: f64,
     /// Largest `|dq_cmd[j]| / planned_speed_rad_s[j]` over joints and the samples with
@@ -262,7 +263,7 @@ impl Metrics {
         let mut repulsion_events = 0u64;
         let mut last_repulsion_t_s = f64::NEG_INFINITY;
         let mut time_lost_s = 0.0f64;
-        let mut tail = [false; N];
+        let (mut tail, mut rising, mut last_speed) = ([false; N], [false; N], [0.0; N]);
         let mut tcp_max_displacement_m = 0.0f64;
         let mut final_tcp_error_m = f64::NAN;
         let mut joint_limit_violations = 0u64;
@@ -306,11 +307,24 @@ impl Metrics {
                 max_speed_ratio =
                     max_speed_ratio.max(s.dq_cmd[j].abs() / meta.velocity_limit_rad_s[j]);
                 let planned = s.dq_cmd[j].abs() / meta.planned_speed_rad_s[j];
-                // A joint the repulsion drove beyond its planned speed brakes from there
-                // once it lets go: that tail is the repulsion's, until the joint is back
-                // within its planned speed.
-                tail[j] = planned > 1.0 && (repelled || tail[j]);
-                if repelled || tail[j] {
+                // Once the repulsion lets go, a joint still carries what it built up: an
+                // acceleration runs out (the speed rising on for up to a/J) and a speed
+                // beyond the plan is braked. That tail is the repulsion's: it lasts while the
+                // speed rises on without a pause since it rose under the repulsion, or falls
+                // but still lies beyond the plan.
+                let speed = s.dq_cmd[j].abs();
+                if repelled {
+                    (tail[j], rising[j]) = (true, speed > last_speed[j]);
+                } else if tail[j] {
+                    if speed > last_speed[j] {
+                        tail[j] = rising[j];
+                    } else {
+                        rising[j] = false;
+                        tail[j] = planned > 1.0;
+                    }
+                }
+                last_speed[j] = speed;
+                if tail[j] {
                     max_speed_ratio_repulsion = max_speed_ratio_repulsion.max(planned);
                 } else {
                     max_speed_ratio_task = max_speed_ratio_task.max(planned);
@@ -768,12 +782,15 @@ pub(crate) mod tests {
                 s.time_scale = 0.5;
             }
             // Joint 1 brakes from the repulsion's 1.6 over 3 samples (the repulsion's tail),
-            // then a sprint back to 1.2 × planned after it was within its plan (k 214).
+            // then comes back to 1.02 × planned once within its plan (k 214, the task's).
+            // Joint 2 (planned 1.5) still speeds up from 1.4 to 1.65 after the repulsion
+            // (k 210..212, its momentum, the repulsion's), then falls within its plan.
             match k {
-                210 => s.dq_cmd[1] = 1.4,
-                211 => s.dq_cmd[1] = 1.2,
-                212 => s.dq_cmd[1] = 1.01,
-                213 => s.dq_cmd[1] = 0.9,
+                209 => s.dq_cmd[2] = 1.4,
+                210 => (s.dq_cmd[1], s.dq_cmd[2]) = (1.4, 1.6),
+                211 => (s.dq_cmd[1], s.dq_cmd[2]) = (1.2, 1.65),
+                212 => (s.dq_cmd[1], s.dq_cmd[2]) = (1.01, 1.55),
+                213 => (s.dq_cmd[1], s.dq_cmd[2]) = (0.9, 1.4),
                 214 => s.dq_cmd[1] = 1.02,
                 _ => {}
             }

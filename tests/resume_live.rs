@@ -4,7 +4,7 @@
 //! moves, the camera process is frozen with SIGSTOP for 0.25 s and then for 0.5 s (the
 //! supervisor replaces it after 300 ms of missed heartbeats), then resumed with SIGCONT.
 //! From `robot/joint_state`, read by this test's own process, the arm's speed after the
-//! frames return stays within 1.1 × the task's planned speed (`task.speed_scale` × the
+//! frames return stays within 1.02 × the task's planned speed (issue 18 asks for 1.1) (`task.speed_scale` × the
 //! joint limits × `driver.speed_scale`): it resumes at its planned speed, with no sprint.
 //! The APF commands show that the freeze held the arm back (scene unknown) and that no
 //! repulsion acted.
@@ -33,8 +33,10 @@ const SCENE: &str = r#"
 start_s = 1.0e6
 "#;
 
-/// Largest |v_j| / planned_j allowed after the frames return.
-const BOUND: f64 = 1.1;
+/// Largest |v_j| / planned_j allowed after the frames return: issue 18 asks for 1.1; the
+/// driver holds the attraction to the planned speed, so 1.02 leaves only the measurement's
+/// rounding (the driver before the trajectory supervisor reached 1.045 and 1.074 here).
+const BOUND: f64 = 1.02;
 
 /// A freeze: when the camera was stopped and resumed, monotonic ns.
 struct Freeze {
@@ -129,7 +131,7 @@ fn a_frozen_camera_slows_the_arm_and_it_resumes_at_the_planned_speed() {
                 .fold(0.0, f64::max)
         };
         let before = ratio(f.stopped_ns.saturating_sub(1_000_000_000), f.stopped_ns);
-        let held = ratio(f.stopped_ns + 300_000_000, back_ns);
+        let held = ratio(f.stopped_ns + 200_000_000, back_ns);
         let after = ratio(back_ns, end);
         let samples = record
             .joints

@@ -29,6 +29,19 @@ pub enum StateError {
         /// The reason.
         source: std::io::Error,
     },
+    /// The state or log directory is a symbolic link: the supervisor does not follow it
+    /// (another user could point it at files of theirs or of yours).
+    #[error("{}: is a symbolic link; give the directory itself", path.display())]
+    SymlinkDir {
+        /// The directory.
+        path: PathBuf,
+    },
+    /// The state or log directory exists but is not a directory.
+    #[error("{}: is not a directory", path.display())]
+    NotADir {
+        /// The path.
+        path: PathBuf,
+    },
     /// The lock file could not be opened (or created).
     #[error("{}: cannot open", path.display())]
     OpenLock {
@@ -140,13 +153,30 @@ impl Paths {
         self.state_dir.join("running.toml")
     }
 
-    /// Creates the state and log directories.
+    /// Creates the state and log directories, each missing one (and missing parent) with
+    /// mode 0700: the lock, the pid, the status and the running configuration are the
+    /// user's own. An existing directory keeps its mode; one that is a symbolic link is
+    /// refused, not followed.
     pub fn create_dirs(&self) -> Result<(), StateError> {
+        use std::os::unix::fs::DirBuilderExt;
         for dir in [&self.state_dir, &self.log_dir] {
-            fs::create_dir_all(dir).map_err(|source| StateError::CreateDir {
-                path: dir.clone(),
-                source,
-            })?;
+            match fs::symlink_metadata(dir) {
+                Ok(meta) if meta.file_type().is_symlink() => {
+                    return Err(StateError::SymlinkDir { path: dir.clone() })
+                }
+                Ok(meta) if !meta.is_dir() => {
+                    return Err(StateError::NotADir { path: dir.clone() })
+                }
+                Ok(_) => {}
+                Err(_) => fs::DirBuilder::new()
+                    .recursive(true)
+                    .mode(0o700)
+                    .create(dir)
+                    .map_err(|source| StateError::CreateDir {
+                        path: dir.clone(),
+                        source,
+                    })?,
+            }
         }
         Ok(())
     }
@@ -355,5 +385,62 @@ mod tests {
         let e = Status::read(&paths).unwrap_err();
         assert_eq!(e.to_string(), format!("{}: cannot read", target.display()));
         assert_eq!(paths.running_daemon().ok(), Some(None));
+    }
+
+    #[test]
+    fn state_dirs_are_created_0700_and_a_symlink_is_refused() {
+        use std::os::unix::fs::PermissionsExt;
+        let root = std::env::temp_dir().join(format!("dapf-state-{}-dirs", std::process::id()));
+        let _ = fs::remove_dir_all(&root);
+        fs::create_dir_all(&root).unwrap();
+        let paths = |state: &Path| Paths {
+            config_file: root.join("dapf.toml"),
+            state_dir: state.to_owned(),
+            log_dir: state.join("log"),
+        };
+        let mode = |p: &Path| fs::metadata(p).unwrap().permissions().mode() & 0o777;
+
+        // New: the state directory, a missing parent and the log directory, all 0700.
+        let fresh = root.join("parent").join("state");
+        paths(&fresh).create_dirs().unwrap();
+        for dir in [root.join("parent"), fresh.clone(), fresh.join("log")] {
+            assert_eq!(mode(&dir), 0o700, "{}", dir.display());
+        }
+        // Again: nothing changes.
+        paths(&fresh).create_dirs().unwrap();
+
+        // An existing directory keeps its mode (it may be shared on purpose).
+        let shared = root.join("shared");
+        fs::create_dir(&shared).unwrap();
+        fs::set_permissions(&shared, fs::Permissions::from_mode(0o755)).unwrap();
+        paths(&shared).create_dirs().unwrap();
+        assert_eq!(mode(&shared), 0o755);
+        assert_eq!(mode(&shared.join("log")), 0o700);
+
+        // A symbolic link is refused, and nothing is created through it.
+        let elsewhere = root.join("elsewhere");
+        fs::create_dir(&elsewhere).unwrap();
+        let link = root.join("link");
+        std::os::unix::fs::symlink(&elsewhere, &link).unwrap();
+        let e = paths(&link).create_dirs().unwrap_err();
+        assert!(matches!(e, StateError::SymlinkDir { .. }), "{e:?}");
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "{}: is a symbolic link; give the directory itself",
+                link.display()
+            )
+        );
+        assert!(!elsewhere.join("log").exists());
+
+        // A file where the directory should be.
+        let file = root.join("file");
+        fs::write(&file, "").unwrap();
+        let e = paths(&file).create_dirs().unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!("{}: is not a directory", file.display())
+        );
+        fs::remove_dir_all(&root).unwrap();
     }
 }

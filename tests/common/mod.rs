@@ -278,10 +278,13 @@ impl Drop for Instance {
                 let _ = kill(Pid::from_raw(pid), Signal::SIGKILL);
             }
             std::thread::sleep(Duration::from_millis(100));
-            if let Ok(config) = iceoryx2_config(&self.prefix) {
-                cleanup_dead_nodes(&config);
-                remove_instance_segment(&config);
-            }
+        }
+        // The instance's management segment outlives the supervisor's own removal while this
+        // test's readers still hold nodes; they are gone by now (the instance is declared
+        // first, so it drops last). Nothing of the instance is left in /dev/shm.
+        if let Ok(config) = iceoryx2_config(&self.prefix) {
+            cleanup_dead_nodes(&config);
+            remove_instance_segment(&config);
         }
         if !std::thread::panicking() {
             let _ = std::fs::remove_dir_all(&self.dir);

@@ -141,6 +141,13 @@ fn check(controller: ControllerKind, resize: Option<(u32, u32)>, prefix: &str) {
     let trace = Runner::new(&spec).unwrap().run(|_| {}).unwrap();
     let prefix = format!("dapf-lockstep-{}-{prefix}-", std::process::id());
     let expected = shells(&spec, &prefix);
+    // Every shell and node is gone: the instance's management segment goes too, so the test
+    // leaves nothing in /dev/shm.
+    let iox = dapf_runtime::iceoryx2_config(&prefix).unwrap();
+    assert!(
+        dapf_runtime::remove_instance_segment(&iox),
+        "{prefix}: segment left in use"
+    );
     assert_eq!(trace.samples.len(), expected.len());
     let mut repelling = 0;
     for (i, (s, e)) in trace.samples.iter().zip(&expected).enumerate() {

@@ -364,7 +364,7 @@ const REJOIN_BACKOFF_CYCLES: u32 = 10;
 const REJOIN_TOL_RAD_S: f64 = 1e-9;
 
 /// The per-joint velocity bounds of one tracking cycle (module docs, steps 4 and 6).
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug)]
 struct Bounds {
     /// The attraction's bounds: the APF limits within ± the planned speed, rad/s.
     att_lo: f64,
@@ -792,6 +792,10 @@ impl DriverCore {
     /// arm, resuming, has room to follow; the full limit when falling, as fast as the arm
     /// can brake along the path.
     fn advance_rate(&mut self, r: &TaskPoint, target: f64) -> f64 {
+        // At its target and steady (most cycles): nothing to plan.
+        if self.rate == target && self.rate_dot == 0.0 {
+            return target;
+        }
         let (mut acc, mut jerk) = (RATE_ACC_MAX, RATE_JERK_MAX);
         for j in 0..N {
             let v = r.dq[j].abs();

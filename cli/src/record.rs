@@ -52,7 +52,7 @@ pub fn run(args: CameraArgs) -> Result<ExitCode> {
     if !(args.timeout_s.is_finite() && args.timeout_s > 0.0) {
         bail!("--timeout-s = {} must be > 0", args.timeout_s);
     }
-    let config = dapf_config::Config::load(&args.instance.config)?;
+    let config = dapf_config::Config::load(&args.instance.config, &dapf_scenario::SCHEMAS)?;
     let iox = iceoryx2_config(&config.supervisor.iceoryx2_prefix)?;
     let node = NodeBuilder::new()
         .config(&iox)

@@ -14,6 +14,7 @@ use anyhow::{anyhow, Context, Result};
 use clap::{Args, Subcommand};
 use dapf_config::{Config, SupervisorSection};
 use dapf_runtime::{cleanup_dead_nodes, iceoryx2_config};
+use dapf_scenario::SCHEMAS;
 use nix::sys::signal::{kill, killpg, Signal};
 use nix::unistd::Pid;
 
@@ -136,7 +137,7 @@ pub fn finish(result: Result<ExitCode>) -> Result<ExitCode> {
 
 /// The validated configuration and its paths (for `start`).
 fn load(config: &Path) -> Result<(Config, Paths)> {
-    let parsed = Config::load(config).map_err(|e| fail(2, e.to_string()))?;
+    let parsed = Config::load(config, &SCHEMAS).map_err(|e| fail(2, e.to_string()))?;
     let paths = Paths::new(config, &parsed.supervisor)?;
     Ok((parsed, paths))
 }
@@ -179,7 +180,7 @@ pub fn start(args: StartArgs) -> Result<ExitCode> {
     }
     let _ = std::fs::remove_file(paths.status_file());
     if args.foreground {
-        let code = daemon::run(&paths.config_file)?;
+        let code = daemon::run(&paths.config_file, &SCHEMAS)?;
         return Ok(ExitCode::from(u8::try_from(code).unwrap_or(1)));
     }
     let exe = std::env::current_exe().context("own executable")?;
@@ -247,7 +248,7 @@ pub fn start(args: StartArgs) -> Result<ExitCode> {
 
 /// `dapf supervise`.
 pub fn supervise(args: SuperviseArgs) -> Result<ExitCode> {
-    let code = daemon::run(&args.instance.config)?;
+    let code = daemon::run(&args.instance.config, &SCHEMAS)?;
     Ok(ExitCode::from(u8::try_from(code).unwrap_or(1)))
 }
 
@@ -374,7 +375,7 @@ pub fn reload(args: ReloadArgs) -> Result<ExitCode> {
     };
     let before = running_status(&paths)?;
     let file = before.supervisor.config.clone();
-    if let Err(e) = Config::load(&file) {
+    if let Err(e) = Config::load(&file, &SCHEMAS) {
         return Err(fail(
             2,
             format!("{e}\ndapf: reload rejected; the running configuration stays"),
@@ -404,7 +405,7 @@ pub fn reload(args: ReloadArgs) -> Result<ExitCode> {
 /// `dapf config check`.
 pub fn config(args: ConfigArgs) -> Result<ExitCode> {
     let ConfigCommand::Check { file } = args.command;
-    let config = Config::load(&file).map_err(|e| fail(2, e.to_string()))?;
+    let config = Config::load(&file, &SCHEMAS).map_err(|e| fail(2, e.to_string()))?;
     let order = config.start_order().map_err(|e| anyhow!(e))?;
     println!(
         "{}: valid; processes in start order: {}",

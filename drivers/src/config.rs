@@ -124,7 +124,22 @@ pub fn worst_case_stop_time_s(velocity: f64, acceleration: f64, jerk: f64) -> f6
     ramp + from_peak
 }
 
+/// Largest `driver.apf_timeout_ms`: the longest the arm may move on one command.
+pub const MAX_APF_TIMEOUT_MS: f64 = 200.0;
+/// Largest `driver.max_stop_time_s`.
+pub const MAX_STOP_TIME_S: f64 = 2.0;
+
 impl DriverConfig {
+    /// The keys a running driver applies without a restart ([`DriverConfig::apply_live`]).
+    pub const LIVE: &'static [&'static str] = &[
+        "kp",
+        "ki",
+        "kd",
+        "integral_limit_rad",
+        "pause_error_rad",
+        "speed_scale",
+    ];
+
     /// Control period, s.
     #[must_use]
     pub fn dt_s(&self) -> f64 {
@@ -140,13 +155,6 @@ impl DriverConfig {
                 allowed,
             }
         }
-        let positive = |key: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(out(key.to_string(), v, "must be finite and > 0"))
-            }
-        };
         if !(self.rate_hz.is_finite() && (100.0..=2000.0).contains(&self.rate_hz)) {
             return Err(out(
                 "rate_hz".into(),
@@ -154,8 +162,22 @@ impl DriverConfig {
                 "must lie in [100, 2000]",
             ));
         }
-        positive("apf_timeout_ms", self.apf_timeout_ms)?;
-        positive("max_stop_time_s", self.max_stop_time_s)?;
+        // Safety bounds: a command older than 200 ms is no command (the arm moves up to
+        // 200 ms on it), and a stop longer than 2 s is no protective stop.
+        if !(self.apf_timeout_ms > 0.0 && self.apf_timeout_ms <= MAX_APF_TIMEOUT_MS) {
+            return Err(out(
+                "apf_timeout_ms".into(),
+                self.apf_timeout_ms,
+                "must lie in (0, 200]",
+            ));
+        }
+        if !(self.max_stop_time_s > 0.0 && self.max_stop_time_s <= MAX_STOP_TIME_S) {
+            return Err(out(
+                "max_stop_time_s".into(),
+                self.max_stop_time_s,
+                "must lie in (0, 2]",
+            ));
+        }
         for j in 0..N {
             for (name, v) in [
                 ("velocity_limit_rad_s", self.velocity_limit_rad_s[j]),

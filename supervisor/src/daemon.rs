@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use dapf_config::{Config, ConfigError, ReloadPlan};
+use dapf_config::{Config, ConfigError, ReloadPlan, SectionSchema};
 use dapf_ipc_types::services::{self, create_publisher, PortCreateError, ServiceOpenError};
 use dapf_ipc_types::{Health, LiveConfig, SampleHeader, ValidationError};
 use dapf_runtime::{
@@ -196,6 +196,8 @@ struct PendingReload {
 struct Daemon {
     paths: Paths,
     config: Config,
+    /// What every configuration is checked with, at start and on each reload.
+    schemas: &'static [SectionSchema],
     iox: IoxConfig,
     policy: Policy,
     ports: BTreeMap<String, Port>,
@@ -223,8 +225,8 @@ fn nanos(t: Time) -> u64 {
 
 /// Runs the daemon for `config_file` until SIGTERM/SIGINT (or a failed start-up). Returns
 /// the process exit code.
-pub fn run(config_file: &Path) -> Result<i32, DaemonError> {
-    let config = Config::load(config_file)?;
+pub fn run(config_file: &Path, schemas: &'static [SectionSchema]) -> Result<i32, DaemonError> {
+    let config = Config::load(config_file, schemas)?;
     let paths = Paths::new(config_file, &config.supervisor)?;
     paths.create_dirs()?;
     let Some(_lock) = paths.try_lock()? else {
@@ -250,7 +252,7 @@ pub fn run(config_file: &Path) -> Result<i32, DaemonError> {
     tracing::info!(pid = std::process::id(), config = %paths.config_file.display(), "supervisor starting");
 
     let iox = iceoryx2_config(&config.supervisor.iceoryx2_prefix)?;
-    let result = Daemon::new(paths.clone(), config).and_then(|mut daemon| daemon.run());
+    let result = Daemon::new(paths.clone(), config, schemas).and_then(|mut daemon| daemon.run());
     // The daemon and its node are gone: remove what iceoryx2 keeps of the instance.
     cleanup_dead_nodes(&iox);
     remove_instance_segment(&iox);
@@ -268,7 +270,11 @@ pub fn run(config_file: &Path) -> Result<i32, DaemonError> {
 }
 
 impl Daemon {
-    fn new(paths: Paths, config: Config) -> Result<Self, DaemonError> {
+    fn new(
+        paths: Paths,
+        config: Config,
+        schemas: &'static [SectionSchema],
+    ) -> Result<Self, DaemonError> {
         let iox = iceoryx2_config(&config.supervisor.iceoryx2_prefix)?;
         let cleaned = cleanup_dead_nodes(&iox);
         if cleaned > 0 {
@@ -298,6 +304,7 @@ impl Daemon {
         }
         let mut daemon = Self {
             paths,
+            schemas,
             iox,
             policy,
             ports,
@@ -602,7 +609,7 @@ impl Daemon {
     fn accept_reload(&mut self) -> Result<Option<String>, DaemonError> {
         let file = self.paths.config_file.clone();
         let text = read_config(&file)?;
-        let mut new = Config::parse(&text, &file.display().to_string())?;
+        let mut new = Config::parse(&text, &file.display().to_string(), self.schemas)?;
         let plan = self.config.plan_reload(&new);
         if plan == ReloadPlan::default() {
             return Ok(Some("no change".into()));

@@ -220,7 +220,7 @@ impl Paths {
 /// (so `dapf status`, `stop` and `reload` find a running instance whose file was just
 /// broken); `Err` with the full validation error when `[supervisor]` itself is unusable.
 pub fn locate(config_file: &Path) -> Result<SupervisorSection, dapf_config::ConfigError> {
-    let error = match Config::load(config_file) {
+    let error = match Config::load(config_file, &[]) {
         Ok(config) => return Ok(config.supervisor),
         Err(e) => e,
     };

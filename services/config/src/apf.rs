@@ -3,6 +3,39 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::schema::{typed, SchemaError, Sections};
+
+/// The `[apf]` keys a running APF applies between two steps: all but the rate and the
+/// control points.
+pub const LIVE: &[&str] = &[
+    "controller",
+    "frame_timeout_ms",
+    "rho_m",
+    "alpha",
+    "v_max_m_s",
+    "stop_distance_m",
+    "influence_dead_band",
+    "influence_full",
+    "repulsion",
+    "pivoting",
+    "scene_unknown_speed_scale",
+    "singularity",
+    "dls",
+    "ssm",
+];
+
+/// `[apf]` of `sections`, typed and validated for a 6-joint arm: the APF process's own
+/// check, and its schema's.
+pub fn check(sections: &Sections) -> Result<ApfSection, SchemaError> {
+    let section: ApfSection = typed(sections, "apf")?;
+    section.validate(6).map_err(|e| SchemaError {
+        // "singularity.lower/upper" names two keys: point at the first one.
+        key: format!("apf.{}", e.key.split('/').next().unwrap_or(&e.key)),
+        reason: e.to_string(),
+    })?;
+    Ok(section)
+}
+
 /// Which controller computes the repulsion and the limits.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]

@@ -15,7 +15,7 @@
 //!
 //! ```
 //! let text = "[processes.camera]\nbinary = \"dapf-camera\"\nrestart = \"sometimes\"\n";
-//! let err = dapf_config::Config::parse(text, "config/default.toml").unwrap_err();
+//! let err = dapf_config::Config::parse(text, "config/default.toml", &[]).unwrap_err();
 //! assert_eq!(
 //!     err.to_string(),
 //!     "config/default.toml:3: processes.camera.restart: unknown variant \"sometimes\", \
@@ -30,7 +30,10 @@
 #![warn(missing_docs)]
 
 pub mod apf;
+pub mod schema;
 pub mod stage;
+
+pub use schema::{SchemaError, SectionSchema, Sections};
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
@@ -215,7 +218,8 @@ impl fmt::Display for ConfigError {
         if let Some(line) = self.line {
             write!(f, ":{line}")?;
         }
-        if !self.key.is_empty() {
+        // A reason that starts with its key (`apf.rho_m = -0.5: …`) names it already.
+        if !self.key.is_empty() && !self.reason.starts_with(&self.key) {
             write!(f, ": {}", self.key)?;
         }
         write!(f, ": {}", self.reason)
@@ -239,33 +243,41 @@ pub struct ReloadPlan {
 }
 
 impl Config {
-    /// Reads and validates the file at `path`.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+    /// Reads and validates the file at `path` (see [`Config::parse`]).
+    pub fn load(path: &Path, schemas: &[SectionSchema]) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
             file: path.display().to_string(),
             line: None,
             key: String::new(),
             reason: format!("cannot read: {e}"),
         })?;
-        Self::parse(&text, &path.display().to_string())
+        Self::parse(&text, &path.display().to_string(), schemas)
     }
 
     /// Parses and validates `text`; `file` names it in errors.
-    pub fn parse(text: &str, file: &str) -> Result<Self, ConfigError> {
+    ///
+    /// `schemas` are the stage sections' schemas: each section that has one is checked
+    /// by it, each process's live keys of that section must be ones it declares live, and
+    /// (when `schemas` is not empty) a section that neither has a schema nor is read by a
+    /// process is an error. The supervisor and the CLI pass every dapf stage's schema; a
+    /// stage process, which checks its own sections, may pass none.
+    pub fn parse(text: &str, file: &str, schemas: &[SectionSchema]) -> Result<Self, ConfigError> {
         let spanned = DeTable::parse(text).map_err(|e| syntax_error(text, file, &e))?;
         let config: Config = parse_as(text, file)?;
-        config.validate().map_err(|(key, reason)| ConfigError {
-            file: file.to_owned(),
-            line: line_of_key(text, spanned.get_ref(), &key),
-            key,
-            reason,
-        })?;
+        config
+            .validate(schemas, Path::new(file))
+            .map_err(|(key, reason)| ConfigError {
+                file: file.to_owned(),
+                line: line_of_key(text, spanned.get_ref(), &key),
+                key,
+                reason,
+            })?;
         Ok(config)
     }
 
     /// Checks what serde cannot: names, references, dependency cycles, live keys, sizes.
     /// On error, returns the dotted key and the reason.
-    fn validate(&self) -> Result<(), (String, String)> {
+    fn validate(&self, schemas: &[SectionSchema], file: &Path) -> Result<(), (String, String)> {
         let s = &self.supervisor;
         if s.heartbeat_timeout_periods == 0 {
             return Err((
@@ -336,6 +348,17 @@ impl Config {
                         format!("\"{live}\" is not a key of one of this process's sections"),
                     ));
                 }
+                if let Some(schema) = schemas.iter().find(|s| s.name == section) {
+                    if !schema.is_live(live) {
+                        return Err((
+                            key("live"),
+                            format!(
+                                "\"{live}\" does not apply live; the live keys of [{section}] are {}",
+                                schema.live.join(", ")
+                            ),
+                        ));
+                    }
+                }
             }
         }
         self.start_order()
@@ -350,32 +373,27 @@ impl Config {
                 ),
             ));
         }
-        if let Some(table) = self.sections.get("apf") {
-            self.apf_from(table)?;
+        for name in self.sections.keys() {
+            match schemas.iter().find(|s| s.name == name) {
+                Some(schema) => {
+                    (schema.check)(&self.sections, file).map_err(|e| (e.key, e.reason))?
+                }
+                None if !schemas.is_empty()
+                    && !self.processes.values().any(|p| p.sections.contains(name)) =>
+                {
+                    let known: Vec<&str> = schemas.iter().map(|s| s.name).collect();
+                    return Err((
+                        name.clone(),
+                        format!(
+                            "unknown section [{name}]: no process reads it and it is none of {}",
+                            known.join(", ")
+                        ),
+                    ));
+                }
+                None => {}
+            }
         }
         Ok(())
-    }
-
-    /// The typed `[apf]` section (defaults for every key it leaves out), validated for a
-    /// 6-joint arm; `None` when the file has no `[apf]`.
-    pub fn apf(&self) -> Option<apf::ApfSection> {
-        // validate() already parsed it once, so this cannot fail on a loaded Config.
-        self.sections.get("apf").and_then(|t| self.apf_from(t).ok())
-    }
-
-    fn apf_from(&self, table: &Table) -> Result<apf::ApfSection, (String, String)> {
-        let section: apf::ApfSection = Value::Table(table.clone())
-            .try_into()
-            .map_err(|e: toml::de::Error| ("apf".to_string(), e.message().to_string()))?;
-        section.validate(6).map_err(|e| {
-            // "singularity.lower/upper" names two keys: point at the first one.
-            let first = e.key.split('/').next().unwrap_or(&e.key).to_string();
-            (
-                format!("apf.{first}"),
-                format!("{} = {}: {}", e.key, e.value, e.allowed),
-            )
-        })?;
-        Ok(section)
     }
 
     /// Process names in dependency order (each after everything it depends on); on a
@@ -629,6 +647,8 @@ fn line_of_key(text: &str, table: &DeTable<'_>, dotted: &str) -> Option<usize> {
     let mut table = table;
     let mut line = None;
     for part in dotted.split('.') {
+        // `position[2]`: the line of `position`.
+        let part = part.split('[').next().unwrap_or(part);
         let (key, value): (&Spanned<_>, &Spanned<DeValue<'_>>) =
             table.iter().find(|(k, _)| k.get_ref().as_ref() == part)?;
         line = Some(line_at(text, key.span().start));
@@ -641,44 +661,69 @@ fn line_of_key(text: &str, table: &DeTable<'_>, dotted: &str) -> Option<usize> {
 }
 
 #[cfg(test)]
-mod apf_section_tests {
+mod schema_tests {
     use super::*;
 
     const PROCS: &str = "[processes.apf]\nbinary = \"dapf-teststage\"\nsections = [\"apf\"]\nlive = [\"apf.rho_m\"]\n";
 
+    const SCHEMAS: &[SectionSchema] = &[SectionSchema {
+        name: "apf",
+        live: apf::LIVE,
+        check: |s, _| apf::check(s).map(|_| ()),
+    }];
+
+    fn parse(text: &str) -> Result<Config, ConfigError> {
+        Config::parse(text, "c.toml", SCHEMAS)
+    }
+
     #[test]
-    fn apf_section_is_typed_and_validated_with_its_line() {
+    fn a_section_with_a_schema_is_checked_with_its_line() {
         let ok = format!("{PROCS}[apf]\ncontroller = \"dls\"\nrho_m = 0.5\n");
-        let c = Config::parse(&ok, "c.toml").unwrap();
-        let a = c.apf().unwrap();
+        let c = parse(&ok).unwrap();
+        let a = apf::check(&c.sections).unwrap();
         assert_eq!(
             (a.controller, a.rho_m, a.alpha),
             (apf::ControllerKind::Dls, 0.5, 6.0)
         );
         let bad = format!("{PROCS}[apf]\ncontroller = \"dls\"\nrho_m = -0.5\n");
-        let e = Config::parse(&bad, "c.toml").unwrap_err().to_string();
-        assert_eq!(
-            e,
-            "c.toml:7: apf.rho_m: rho_m = -0.5: must be finite and > 0"
-        );
+        let e = parse(&bad).unwrap_err().to_string();
+        assert_eq!(e, "c.toml:7: apf.rho_m = -0.5: must be finite and > 0");
         let unknown = format!("{PROCS}[apf]\nrho = 0.5\n");
-        let e = Config::parse(&unknown, "c.toml").unwrap_err().to_string();
-        assert!(e.starts_with("c.toml:5: apf: unknown field `rho`"), "{e}");
+        let e = parse(&unknown).unwrap_err().to_string();
+        assert!(
+            e.starts_with("c.toml:6: apf.rho: unknown field \"rho\""),
+            "{e}"
+        );
         let nested = format!("{PROCS}[apf.singularity]\nlower = 0.99\nupper = 0.9\n");
-        let e = Config::parse(&nested, "c.toml").unwrap_err().to_string();
-        assert!(e.starts_with("c.toml:6: apf.singularity.lower: "), "{e}");
-        assert!(Config::parse(
-            PROCS
-                .replace(
-                    "sections = [\"apf\"]\nlive = [\"apf.rho_m\"]\n",
-                    "sections = []\n"
-                )
-                .as_str(),
-            "c.toml"
-        )
-        .unwrap()
-        .apf()
-        .is_none());
+        let e = parse(&nested).unwrap_err().to_string();
+        assert!(e.starts_with("c.toml:6: apf.singularity.lower"), "{e}");
+        let typo = format!("{PROCS}[apf]\nrho_m = 0.5\n[apff]\nx = 1\n");
+        let e = parse(&typo).unwrap_err().to_string();
+        assert!(
+            e.starts_with("c.toml:7: apff: unknown section [apff]"),
+            "{e}"
+        );
+        // Without schemas (a stage process's own reading) neither is checked.
+        assert!(Config::parse(&typo, "c.toml", &[]).is_ok());
+    }
+
+    #[test]
+    fn only_declared_live_keys_may_be_live() {
+        let e = parse(&format!(
+            "{}[apf]\n",
+            PROCS.replace("apf.rho_m", "apf.rate_hz")
+        ))
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.starts_with("c.toml:4: processes.apf.live: \"apf.rate_hz\" does not apply live"),
+            "{e}"
+        );
+        assert!(parse(&format!(
+            "{}[apf]\n",
+            PROCS.replace("apf.rho_m", "apf.ssm.enabled")
+        ))
+        .is_ok());
     }
 }
 
@@ -709,7 +754,7 @@ rate_hz = 500.0
 "#;
 
     fn parse(text: &str) -> Result<Config, ConfigError> {
-        Config::parse(text, "config/default.toml")
+        Config::parse(text, "config/default.toml", &[])
     }
 
     #[test]

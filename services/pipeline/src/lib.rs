@@ -31,6 +31,7 @@ mod camera;
 mod driver;
 mod frame;
 mod robot;
+pub mod schema;
 mod segmentation;
 
 pub use apf::{ApfCycle, ApfCycleError, JOINT_STATE_TIMEOUT_NS};

@@ -61,7 +61,7 @@ fn table<T: Serialize>(section: &T) -> toml::Table {
 
 /// The configuration file the supervisor would hand the processes for `spec`.
 fn config_of(spec: &RunSpec) -> Config {
-    let mut config = Config::load(&root().join("config/default.toml")).unwrap();
+    let mut config = Config::load(&root().join("config/default.toml"), &[]).unwrap();
     let s = &spec.stages;
     for (name, section) in [
         ("robot", table(&s.robot)),

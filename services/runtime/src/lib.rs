@@ -204,7 +204,8 @@ impl RuntimeOptions {
         };
         let mut options = Self::new(&var(env::NAME)?);
         if let Ok(path) = var(env::CONFIG) {
-            let config = DapfConfig::load(path.as_ref())?;
+            // The stage checks its own sections, with the same schema the supervisor used.
+            let config = DapfConfig::load(path.as_ref(), &[])?;
             let spec = config
                 .processes
                 .get(&options.name)

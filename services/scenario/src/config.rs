@@ -8,6 +8,7 @@ use std::path::Path;
 
 use dapf_apf::ApfSection;
 use dapf_camera::{CameraConfig, SourceKind};
+use dapf_config::{SchemaError, SectionSchema};
 use dapf_driver::{DriverConfig, TaskConfig};
 use dapf_pipeline::RobotSection;
 use dapf_report::Thresholds;
@@ -15,6 +16,26 @@ use dapf_segmentation::SegmentationConfig;
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
 use toml::{Table, Value};
+
+/// `[scenario]`: `dapf scenario`'s section (read by no process).
+pub const SCENARIO_SCHEMA: SectionSchema = SectionSchema {
+    name: "scenario",
+    live: &[],
+    check: |sections, _| {
+        let table = sections.get("scenario").cloned().unwrap_or_default();
+        ScenarioSection::from_table(&table)
+            .and_then(|s| s.validate())
+            .map_err(|e| SchemaError::from_stage("scenario", &e))
+    },
+};
+
+/// The schema of every section of a dapf configuration file: the pipeline's stages and
+/// `[scenario]`. What `dapf config check`, `dapf start`, `dapf reload` and `dapf scenario`
+/// check a file with.
+pub const SCHEMAS: [SectionSchema; 7] = {
+    let [a, b, c, d, e, f] = dapf_pipeline::schema::SCHEMAS;
+    [a, b, c, d, e, f, SCENARIO_SCHEMA]
+};
 
 /// Largest `scenario.perception_delay_frames`.
 pub const MAX_PERCEPTION_DELAY_FRAMES: u32 = 16;
@@ -155,7 +176,7 @@ impl SceneFile {
             .map_err(|e| ScenarioConfigError::Invalid(format!("{file}: cannot read: {e}")))?;
         let schema: SceneSchema = dapf_config::parse_as(&text, &file)?;
         let top: Table = dapf_config::parse_as(&text, &file)?;
-        let mut cfg = dapf_config::Config::load(base)?;
+        let mut cfg = dapf_config::Config::load(base, &SCHEMAS)?;
         for (name, value) in &top {
             if let (Value::Table(t), false) = (value, name == "run") {
                 let section = cfg.sections.entry(name.clone()).or_default();
@@ -247,7 +268,7 @@ impl StageConfigs {
     /// # Errors
     /// [`ScenarioConfigError`] naming the file, section or key at fault.
     pub fn load(path: &Path) -> Result<Self, ScenarioConfigError> {
-        let cfg = dapf_config::Config::load(path)?;
+        let cfg = dapf_config::Config::load(path, &SCHEMAS)?;
         let mut stages = Self::from_config(&cfg)?;
         if let Some(urdf) = &stages.robot.urdf {
             stages.robot.urdf = Some(dapf_config::Config::resolve(path, urdf));
@@ -418,14 +439,14 @@ mod tests {
 
     #[test]
     fn stage_sections_are_checked_by_their_schemas() {
-        let cfg = dapf_config::Config::parse("[camera]\nrate_hz = 100.0\n", "t.toml").unwrap();
+        let cfg = dapf_config::Config::parse("[camera]\nrate_hz = 100.0\n", "t.toml", &[]).unwrap();
         let err = StageConfigs::from_config(&cfg)
             .unwrap()
             .validate()
             .unwrap_err()
             .to_string();
         assert!(err.contains("camera.rate_hz = 100"), "{err}");
-        let cfg = dapf_config::Config::parse("[driver]\nrate = 1\n", "t.toml").unwrap();
+        let cfg = dapf_config::Config::parse("[driver]\nrate = 1\n", "t.toml", &[]).unwrap();
         let err = StageConfigs::from_config(&cfg).unwrap_err().to_string();
         assert!(err.contains("[driver]") && err.contains("rate"), "{err}");
     }

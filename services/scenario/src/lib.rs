@@ -34,7 +34,7 @@ pub mod scenarios;
 
 pub use config::{
     RunSection, ScenarioConfigError, ScenarioSection, SceneFile, StageConfigs,
-    MAX_PERCEPTION_DELAY_FRAMES,
+    MAX_PERCEPTION_DELAY_FRAMES, SCENARIO_SCHEMA, SCHEMAS,
 };
 pub use runner::{robot_body, RunSpec, Runner, RunnerBuildError, RunnerStepError, START_NS};
 pub use scenarios::{Options, ScenarioBuildError, Scenarios, SCENARIOS};

@@ -157,6 +157,12 @@ pub struct SegmentationConfig {
     pub background: BackgroundConfig,
 }
 
+impl SegmentationConfig {
+    /// The keys a running segmentation applies without a restart
+    /// (`Segmenter::apply_config`).
+    pub const LIVE: &'static [&'static str] = &["hsv", "open_px", "min_area_px", "robot"];
+}
+
 impl Default for SegmentationConfig {
     fn default() -> Self {
         Self {

@@ -35,7 +35,7 @@ fn ms(v: u64) -> Duration {
 }
 
 fn config(text: &str) -> Config {
-    Config::parse(text, "test.toml").expect("valid test configuration")
+    Config::parse(text, "test.toml", &[]).expect("valid test configuration")
 }
 
 /// One process `solo` with `extra` keys.

@@ -69,6 +69,16 @@ pub struct ReloadArgs {
     instance: Instance,
 }
 
+/// The reason of the "start-up failed" that the supervisor `pid` logged in the newest
+/// supervisor log of `dir`.
+fn logged_start_failure(dir: &Path, pid: u32) -> Option<String> {
+    const MARK: &str = "start-up failed: ";
+    let text = std::fs::read_to_string(newest_log(dir, "supervisor").ok()?).ok()?;
+    let start = text.rfind(&format!("supervisor starting pid={pid} "))?;
+    let line = text[start..].lines().find(|l| l.contains(MARK))?;
+    Some(line[line.find(MARK)? + MARK.len()..].trim().to_owned())
+}
+
 /// `dapf logs`.
 #[derive(Args, Debug)]
 pub struct LogsArgs {
@@ -212,6 +222,10 @@ pub fn start(args: StartArgs) -> Result<ExitCode> {
         if let Some(exit) = child.try_wait()? {
             if exit.code() == Some(EXIT_ALREADY_RUNNING) {
                 return Err(fail(1, "a supervisor is already running"));
+            }
+            // It may have failed and gone before its status could be read: its log says why.
+            if let Some(reason) = logged_start_failure(&paths.log_dir, child.id()) {
+                return Err(fail(1, format!("start-up failed: {reason}")));
             }
             return Err(fail(
                 1,
@@ -378,10 +392,27 @@ pub fn reload(args: ReloadArgs) -> Result<ExitCode> {
     if let Err(e) = Config::load(&file, &SCHEMAS) {
         return Err(fail(
             2,
-            format!("{e}\ndapf: reload rejected; the running configuration stays"),
+            format!("{e}{reach}\ndapf: reload rejected before anything was sent; the running configuration stays"),
         ));
     }
     kill(Pid::from_raw(pid), Signal::SIGHUP).context("cannot signal the supervisor")?;
+        // Which running processes the bad key would have reached.
+        let section = e.key.split(['.', '[']).next().unwrap_or_default();
+        let readers: Vec<String> = Config::load(&paths.running_config(), &[])
+            .map(|running| {
+                running
+                    .processes
+                    .iter()
+                    .filter(|(_, p)| p.sections.iter().any(|s| s == section))
+                    .map(|(name, _)| name.clone())
+                    .collect()
+            })
+            .unwrap_or_default();
+        let reach = if readers.is_empty() {
+            String::new()
+        } else {
+            format!(" (read by {})", readers.join(", "))
+        };
     let budget = Duration::from_millis(supervisor.stop_timeout_ms + supervisor.start_timeout_ms)
         * (before.processes.len() as u32 + 1)
         + Duration::from_secs(5);

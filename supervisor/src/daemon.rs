@@ -5,6 +5,7 @@
 use std::collections::{BTreeMap, VecDeque};
 use std::fmt;
 use std::fs;
+use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -33,6 +34,9 @@ use crate::state::{write_atomic, Paths, Phase, ProcessRow, StateError, Status, S
 const POLL: Duration = Duration::from_millis(2);
 /// Status file refresh period.
 const STATUS_PERIOD: Duration = Duration::from_millis(50);
+/// How long a reload waits, once its process changes are done, for every running process
+/// to acknowledge its live configuration (10 heartbeats).
+const ACK_TIMEOUT: Duration = Duration::from_secs(1);
 /// Quiet time after a file event before reloading (editors write in several steps).
 const WATCH_DEBOUNCE: Duration = Duration::from_millis(100);
 
@@ -171,7 +175,13 @@ struct Port {
     reader: LatestReader<Health>,
     /// Its last heartbeat (of its current pid).
     health: Option<Health>,
+    /// Its output file (stdout and stderr), and that file's length when the current pid
+    /// was spawned: what it wrote lies beyond.
+    output: Option<(PathBuf, u64)>,
 }
+
+/// Longest last output line quoted in a failure's reason, bytes.
+const LAST_LINE_MAX: usize = 400;
 
 impl Port {
     fn new(node: &Node<ipc::Service>, name: &str) -> Result<Self, DaemonError> {
@@ -179,7 +189,23 @@ impl Port {
             pid: None,
             reader: LatestReader::new(node, &services::health_service(name))?,
             health: None,
+            output: None,
         })
+    }
+
+    /// The last non-empty line the current process wrote to its output file.
+    fn last_line(&self) -> Option<String> {
+        let (path, offset) = self.output.as_ref()?;
+        let mut file = fs::File::open(path).ok()?;
+        file.seek(SeekFrom::Start(*offset)).ok()?;
+        let mut text = String::new();
+        file.read_to_string(&mut text).ok()?;
+        let line = text.lines().rev().map(str::trim).find(|l| !l.is_empty())?;
+        let mut end = line.len().min(LAST_LINE_MAX);
+        while !line.is_char_boundary(end) {
+            end -= 1;
+        }
+        Some(line[..end].to_owned())
     }
 }
 
@@ -191,6 +217,14 @@ struct PendingReload {
     removed: Vec<String>,
     /// Its first spawn that failed.
     error: Option<String>,
+    /// The live configuration generation it published: each running process acknowledges
+    /// it in its heartbeat (`config_generation`) or reports that it rejected it.
+    generation: u64,
+    /// For a reload of live keys only, the configuration (and its text) it replaced: what
+    /// is restored, everywhere, when a process rejects the new values.
+    previous: Option<(Config, String)>,
+    /// When the process changes are done: until when the acknowledgements may take.
+    acks_due: Option<Instant>,
 }
 
 struct Daemon {
@@ -371,7 +405,8 @@ impl Daemon {
                 // it waits for its end.
                 reload_wanted = self.policy.phase() == Phase::Running;
             }
-            if reload_wanted && !self.policy.is_reloading() {
+            self.check_reload_acks();
+            if reload_wanted && !self.policy.is_reloading() && self.pending_reload.is_none() {
                 reload_wanted = false;
                 if self.policy.phase() == Phase::Running {
                     self.reload();
@@ -478,14 +513,9 @@ impl Daemon {
                 self.write_status();
             }
             Action::ReloadDone => {
-                if let Some(reload) = self.pending_reload.take() {
-                    for name in &reload.removed {
-                        self.ports.remove(name);
-                    }
-                    self.finish_reload(match reload.error {
-                        None => Ok(reload.applied),
-                        Some(error) => Err(error),
-                    });
+                // Done once the processes acknowledge (`check_reload_acks`).
+                if let Some(reload) = &mut self.pending_reload {
+                    reload.acks_due = Some(Instant::now() + ACK_TIMEOUT);
                 }
             }
             Action::Finished => {
@@ -534,10 +564,12 @@ impl Daemon {
             ],
             output: paths.log_dir.join(format!("{name}.out")),
         };
+        let offset = fs::metadata(&spec.output).map_or(0, |m| m.len());
         let pid = spawn(&spec)?;
         if let Some(port) = self.ports.get_mut(name) {
             port.pid = Some(pid);
             port.health = None;
+            port.output = Some((spec.output.clone(), offset));
         }
         tracing::info!(
             pid = pid.as_raw(),
@@ -564,6 +596,10 @@ impl Daemon {
             };
             let name = name.clone();
             port.pid = None;
+            // What a process that failed said last (a stage's `Error: …`).
+            let last_line = matches!(exit, Exit::Code(code) if code != 0)
+                .then(|| port.last_line())
+                .flatten();
             let _ = killpg(pid, Signal::SIGKILL); // anything it left in its group
             let cleaned = cleanup_dead_nodes(&self.iox);
             tracing::debug!(
@@ -571,7 +607,11 @@ impl Daemon {
                 cleaned_nodes = cleaned,
                 "{name}: reaped"
             );
-            self.feed(Event::Exited { name, exit });
+            self.feed(Event::Exited {
+                name,
+                exit,
+                last_line,
+            });
         }
     }
 
@@ -611,6 +651,11 @@ impl Daemon {
         let text = read_config(&file)?;
         let mut new = Config::parse(&text, &file.display().to_string(), self.schemas)?;
         let plan = self.config.plan_reload(&new);
+        let live_only = plan.restart.is_empty() && plan.start.is_empty() && plan.stop.is_empty();
+        let previous = live_only
+            .then(|| read_config(&self.paths.running_config()).ok())
+            .flatten()
+            .map(|old_text| (self.config.clone(), old_text));
         if plan == ReloadPlan::default() {
             return Ok(Some("no change".into()));
         }
@@ -643,9 +688,90 @@ impl Daemon {
             ),
             removed: plan.stop,
             error: None,
+            generation: self.generation,
+            previous,
+            acks_due: None,
         });
         self.feed(Event::Reload(reload));
         Ok(None)
+    }
+
+    /// Finishes the pending reload once every running process acknowledged its live
+    /// generation, one rejected it, or the acknowledgements are overdue. A rejection of a
+    /// live-only reload restores the previous configuration everywhere: its live keys go
+    /// out again as a new generation, so the processes that took the new values drop them.
+    fn check_reload_acks(&mut self) {
+        let Some(reload) = &self.pending_reload else {
+            return;
+        };
+        let Some(due) = reload.acks_due else {
+            return;
+        };
+        let generation = reload.generation;
+        let rejected_prefix = format!("live configuration {generation} rejected: ");
+        let (mut waiting, mut rejected) = (Vec::new(), Vec::new());
+        for (name, port) in &self.ports {
+            if port.pid.is_none() || reload.removed.contains(name) {
+                continue;
+            }
+            let error = port
+                .health
+                .and_then(|h| h.last_error().ok().map(str::to_owned));
+            match (port.health, error) {
+                (Some(h), _) if h.config_generation >= generation => {}
+                (_, Some(e)) if e.starts_with(&rejected_prefix) => {
+                    rejected.push(format!("{name}: {}", &e[rejected_prefix.len()..]));
+                }
+                _ => waiting.push(name.clone()),
+            }
+        }
+        if rejected.is_empty() && !waiting.is_empty() && Instant::now() < due {
+            return;
+        }
+        let Some(reload) = self.pending_reload.take() else {
+            return;
+        };
+        for name in &reload.removed {
+            self.ports.remove(name);
+        }
+        let outcome = if let Some(error) = reload.error {
+            Err(error)
+        } else if !rejected.is_empty() {
+            let what = format!(
+                "live configuration {generation} rejected by {}",
+                rejected.join("; ")
+            );
+            match reload.previous {
+                Some((config, text)) => match self.roll_back(config, &text) {
+                    Ok(()) => Err(format!(
+                        "{what}; every process is back on the previous values (generation {})",
+                        self.generation
+                    )),
+                    Err(e) => Err(format!("{what}; the roll-back failed: {}", Chain(&e))),
+                },
+                None => Err(format!(
+                    "{what}; the processes it restarted or started run the new file"
+                )),
+            }
+        } else if !waiting.is_empty() {
+            Err(format!(
+                "no acknowledgement of live configuration {generation} from {} within {} ms",
+                waiting.join(", "),
+                ACK_TIMEOUT.as_millis()
+            ))
+        } else {
+            Ok(reload.applied)
+        };
+        self.finish_reload(outcome);
+    }
+
+    /// Makes `config` (with its file `text`) the running configuration again and sends its
+    /// live keys as a new generation.
+    fn roll_back(&mut self, config: Config, text: &str) -> Result<(), DaemonError> {
+        write_atomic(&self.paths.running_config(), text)?;
+        self.config = config;
+        self.generation += 1;
+        self.publish_live()
     }
 
     /// Publishes the outcome of a reload: what it did, or why it was rejected.

@@ -175,6 +175,9 @@ pub enum Event {
         name: String,
         /// How.
         exit: Exit,
+        /// The last line it wrote to stderr or stdout (`Error: robot.model = "ur99": …`),
+        /// when there is one: it goes into the reason of a failure.
+        last_line: Option<String>,
     },
     /// Carrying out [`Action::Spawn`] for `name` failed.
     SpawnFailed {
@@ -465,7 +468,11 @@ impl Policy {
         match event {
             Event::Tick => self.tick(now, &mut out),
             Event::Heartbeat { name, state } => self.heartbeat(now, &name, state, &mut out),
-            Event::Exited { name, exit } => self.exited(now, &name, exit, &mut out),
+            Event::Exited {
+                name,
+                exit,
+                last_line,
+            } => self.exited(now, &name, exit, last_line, &mut out),
             Event::SpawnFailed { name, error } => self.spawn_failed(now, &name, error, &mut out),
             Event::Reload(reload) => self.reload(now, reload, &mut out),
             Event::StopRequested => self.stop(now, &mut out),
@@ -670,7 +677,14 @@ impl Policy {
         p.status.last_error = Some(format!("{what} failed: {error}"));
     }
 
-    fn exited(&mut self, now: Time, name: &str, exit: Exit, out: &mut Vec<Action>) {
+    fn exited(
+        &mut self,
+        now: Time,
+        name: &str,
+        exit: Exit,
+        last_line: Option<String>,
+        out: &mut Vec<Action>,
+    ) {
         let shutting_down = self.shutting_down();
         let running = self.phase == Phase::Running;
         let Some(p) = self.procs.get_mut(name).filter(|p| p.status.running) else {
@@ -692,7 +706,14 @@ impl Policy {
             }
             return;
         }
-        let failure = p.kill_reason.take().or(exit.failure());
+        let failure = p
+            .kill_reason
+            .take()
+            .or(exit.failure())
+            .map(|f| match &last_line {
+                Some(line) => format!("{f}: {line}"),
+                None => f,
+            });
         let restarts = match (p.status.spec.restart, &failure) {
             (RestartPolicy::Always, _) | (RestartPolicy::OnFailure, Some(_)) => true,
             (RestartPolicy::Never, _) | (RestartPolicy::OnFailure, None) => false,

@@ -148,6 +148,7 @@ impl Sim {
         self.handle(Event::Exited {
             name: name.into(),
             exit,
+            last_line: None,
         })
     }
 

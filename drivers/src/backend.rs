@@ -33,6 +33,13 @@ pub struct RobotCommand {
 }
 
 /// How bad a backend error is, i.e. what the caller should do about it.
+///
+/// What the driver does (`dapf_pipeline::DriverCycle`, docs/safety.md "Backend faults"):
+/// a `Retry` holds for the cycle (no new command, the core not stepped on bad data) and a
+/// run of more than `dapf_pipeline::MAX_CONSECUTIVE_RETRIES` failed cycles counts as a
+/// `Deactivate`; a `Deactivate` runs the core's jerk-limited stop, then deactivates the
+/// backend and commands nothing more; a `Fatal` calls `on_error`, and the driver process
+/// exits non-zero for the supervisor to restart it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Severity {
     /// Transient: the next cycle may succeed.
@@ -91,6 +98,15 @@ pub enum BackendErrorKind {
         /// The value found.
         value: f64,
     },
+    /// The robot could not be reached, or did not answer in time (a lost or late packet,
+    /// a dropped connection); the backend's severity says whether to retry.
+    #[error("{op:?}: robot not reachable: {reason}")]
+    Communication {
+        /// The operation that failed.
+        op: BackendOp,
+        /// What the backend saw.
+        reason: &'static str,
+    },
     /// The cycle time passed to `read` or `write` is negative or not finite.
     #[error("dt_s = {dt_s} must be finite and >= 0")]
     InvalidDt {
@@ -146,19 +162,32 @@ fn check_dt(dt_s: f64) -> Result<(), BackendError> {
 }
 
 fn check_command(cmd: &RobotCommand) -> Result<(), BackendError> {
-    for (field, values) in [("q", &cmd.q), ("dq", &cmd.dq), ("ddq", &cmd.ddq)] {
-        if let Some((joint, &value)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(BackendError {
-                severity: Severity::Deactivate,
-                kind: BackendErrorKind::NonFiniteCommand {
-                    field,
-                    joint,
-                    value,
-                },
-            });
+    cmd.check_finite()
+}
+
+impl RobotCommand {
+    /// `Ok` when every value is finite; otherwise the first non-finite one as a
+    /// [`BackendErrorKind::NonFiniteCommand`] of severity [`Severity::Deactivate`] — the
+    /// error a backend gives for it, so a caller can refuse the command before the write.
+    /// Allocates nothing.
+    ///
+    /// # Errors
+    /// The first non-finite value, in the order `q`, `dq`, `ddq`.
+    pub fn check_finite(&self) -> Result<(), BackendError> {
+        for (field, values) in [("q", &self.q), ("dq", &self.dq), ("ddq", &self.ddq)] {
+            if let Some((joint, &value)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                return Err(BackendError {
+                    severity: Severity::Deactivate,
+                    kind: BackendErrorKind::NonFiniteCommand {
+                        field,
+                        joint,
+                        value,
+                    },
+                });
+            }
         }
+        Ok(())
     }
-    Ok(())
 }
 
 /// The shared lifecycle state machine of the backends in this crate.

@@ -36,7 +36,10 @@ mod segmentation;
 
 pub use apf::{ApfCycle, ApfCycleError, JOINT_STATE_TIMEOUT_NS};
 pub use camera::{CameraCycle, CameraFrame};
-pub use driver::{DriverCycle, DriverCycleBuildError};
+pub use driver::{
+    BackendFault, BackendHealth, BackendStatus, DriverCycle, DriverCycleBuildError,
+    MAX_CONSECUTIVE_RETRIES,
+};
 pub use frame::{camera_from_header, frame_header, frame_to_pose, pose_to_frame, FrameSizeError};
 pub use robot::{load_body, load_model, RobotBodySection, RobotError, RobotSection, ToolSection};
 pub use segmentation::{

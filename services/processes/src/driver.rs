@@ -10,11 +10,24 @@
 //! the supervisor turns into SIGTERM) runs the core's controlled stop before the process
 //! exits. After start-up a cycle allocates nothing. The health probe is the number of
 //! completed task loops.
+//!
+//! Backend faults (the cycle decides, [`dapf_pipeline::BackendStatus`]; docs/safety.md
+//! "Backend faults"): the shell logs each change of the backend's status — a retry burst
+//! (warn) and its end, the fault that stops the robot, the deactivation (error). While a
+//! burst is ridden through, and during the controlled stop, the process stays healthy and
+//! allocates nothing; once the backend is deactivated every cycle returns an error, so the
+//! heartbeat says unhealthy with the fault as its last error (the supervisor only marks
+//! an unhealthy process), and the process stays up commanding nothing until it is stopped
+//! or restarted. A fatal error is logged, the runtime is asked to shut down (no controlled
+//! stop: the backend is given up) and [`main`] returns the error, so the process exits
+//! non-zero and the supervisor restarts it (`restart = "always"` for the driver).
 
-use dapf_driver::{DriverConfig, HardwareBackend, SimBackend, TaskConfig};
+use dapf_driver::{BackendError, DriverConfig, HardwareBackend, SimBackend, TaskConfig};
 use dapf_ipc_types::{services, ApfCommand, JointState};
-use dapf_pipeline::{period_ns, DriverCycle};
-use dapf_runtime::{Cycle, LatestReader, Runtime, RuntimeOptions, Stage, StageError, StopProgress};
+use dapf_pipeline::{period_ns, BackendStatus, DriverCycle, MAX_CONSECUTIVE_RETRIES};
+use dapf_runtime::{
+    request_shutdown, Cycle, LatestReader, Runtime, RuntimeOptions, Stage, StageError, StopProgress,
+};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 
@@ -26,6 +39,8 @@ pub struct DriverProcess<B: HardwareBackend> {
     commands: LatestReader<ApfCommand>,
     joints: Publisher<ipc::Service, JointState, ()>,
     rejected: u64,
+    /// The backend status last logged.
+    logged: BackendStatus,
 }
 
 impl<B: HardwareBackend> DriverProcess<B> {
@@ -35,35 +50,128 @@ impl<B: HardwareBackend> DriverProcess<B> {
         &self.cycle
     }
 
-    /// The first half of a cycle: read the robot, publish its joint state.
+    /// The fatal backend error that ends the process, once there was one.
+    #[must_use]
+    pub fn fatal_error(&self) -> Option<&BackendError> {
+        match (
+            &self.cycle.backend_health().status,
+            &self.cycle.backend_health().fault,
+        ) {
+            (BackendStatus::Failed, Some(dapf_pipeline::BackendFault::Error(e))) => Some(e),
+            _ => None,
+        }
+    }
+
+    /// The first half of a cycle: read the robot, publish its joint state (when the read
+    /// got one).
     ///
     /// # Errors
-    /// The backend's or the port's.
+    /// The backend's fatal error or the port's.
     pub fn read(&mut self, cycle: &mut Cycle<'_>) -> Result<(), StageError> {
-        let js = self.cycle.read(cycle.now_ns)?;
-        self.joints
-            .send_copy(js)
-            .map_err(|e| format!("robot/joint_state could not be sent: {e:?}"))?;
+        let js = match self.cycle.read(cycle.now_ns) {
+            Ok(js) => js,
+            Err(e) => return Err(self.fatal(e)),
+        };
+        if self.cycle.state_is_fresh() {
+            self.joints
+                .send_copy(js)
+                .map_err(|e| format!("robot/joint_state could not be sent: {e:?}"))?;
+        }
         Ok(())
     }
 
     /// The second half: the latest `apf/command`, the core, the robot written.
     ///
     /// # Errors
-    /// The backend's.
+    /// The backend's fatal error; once the backend was deactivated after a fault, that
+    /// fault in every cycle.
     pub fn control(&mut self, cycle: &mut Cycle<'_>) -> Result<(), StageError> {
         let now = cycle.now_ns;
         self.commands.poll();
         let rejected = self.commands.rejected();
         cycle.count_rejected(&mut self.rejected, rejected);
-        self.cycle.control(now, self.commands.latest())?;
+        let result = self.cycle.control(now, self.commands.latest());
+        self.log_status();
+        if let Err(e) = result {
+            return Err(self.fatal(e));
+        }
         cycle.set_probe(self.cycle.output().loop_index as f64);
+        if self.cycle.backend_health().status == BackendStatus::Deactivated {
+            return Err(self.deactivated_error());
+        }
         Ok(())
     }
 
+    /// A cycle: the read, then the control even when the joint state could not be sent.
     fn run_cycle(&mut self, cycle: &mut Cycle<'_>) -> Result<(), StageError> {
-        self.read(cycle)?;
-        self.control(cycle)
+        let sent = self.read(cycle);
+        if self.cycle.backend_health().status == BackendStatus::Failed {
+            return sent;
+        }
+        let controlled = self.control(cycle);
+        controlled.and(sent)
+    }
+
+    /// Logs a fatal error (once) and asks the runtime to shut down; [`main`] then returns
+    /// it.
+    fn fatal(&mut self, e: BackendError) -> StageError {
+        if self.logged != BackendStatus::Failed {
+            self.logged = BackendStatus::Failed;
+            tracing::error!(
+                "driver backend failed: {e}; exiting for the supervisor to restart the driver"
+            );
+            request_shutdown();
+        }
+        format!("driver backend failed: {e}").into()
+    }
+
+    /// The error of every cycle after the deactivation (allocates; nothing is controlled
+    /// any more).
+    fn deactivated_error(&self) -> StageError {
+        match &self.cycle.backend_health().fault {
+            Some(fault) => format!(
+                "driver backend deactivated after a fault ({fault}); commanding nothing until \
+                 restarted"
+            )
+            .into(),
+            None => "driver backend deactivated; commanding nothing until restarted".into(),
+        }
+    }
+
+    /// Logs a change of the backend's status (at most a few lines per fault).
+    fn log_status(&mut self) {
+        let health = self.cycle.backend_health();
+        if health.status == self.logged {
+            return;
+        }
+        let last = health.last_error.as_ref();
+        match health.status {
+            BackendStatus::Active => tracing::info!(
+                failed_cycles = health.failed_cycles,
+                "driver backend recovered"
+            ),
+            BackendStatus::Retrying => {
+                if let Some(e) = last {
+                    tracing::warn!(
+                        "driver backend: {e}; holding (up to {MAX_CONSECUTIVE_RETRIES} cycles)"
+                    );
+                }
+            }
+            BackendStatus::Stopping => {
+                if let Some(fault) = &health.fault {
+                    tracing::error!(
+                        "driver backend fault: {fault}; controlled stop, then deactivate"
+                    );
+                }
+            }
+            BackendStatus::Deactivated => tracing::error!(
+                q = ?self.cycle.state().q,
+                "driver backend deactivated after a fault; commanding nothing until restarted"
+            ),
+            // Logged by `fatal`.
+            BackendStatus::Failed => return,
+        }
+        self.logged = health.status;
     }
 }
 
@@ -86,17 +194,24 @@ impl<B: HardwareBackend> Stage for DriverProcess<B> {
     }
 
     fn stop_step(&mut self, cycle: &mut Cycle<'_>) -> StopProgress {
+        // Deactivated or given up after a fault: nothing to stop.
+        if matches!(
+            self.cycle.backend_health().status,
+            BackendStatus::Deactivated | BackendStatus::Failed
+        ) {
+            return StopProgress::Done;
+        }
         self.cycle.request_stop();
-        if let Err(e) = self.run_cycle(cycle) {
+        let result = self.run_cycle(cycle);
+        if self.cycle.is_stopped() {
+            tracing::info!(q = ?self.cycle.state().q, "robot stopped");
+            return StopProgress::Done;
+        }
+        if let Err(e) = result {
             tracing::error!("controlled stop: {e}");
             return StopProgress::Done;
         }
-        if self.cycle.is_stopped() {
-            tracing::info!(q = ?self.cycle.state().q, "robot stopped");
-            StopProgress::Done
-        } else {
-            StopProgress::Continue
-        }
+        StopProgress::Continue
     }
 }
 
@@ -117,18 +232,24 @@ impl DriverProcess<SimBackend> {
             commands: runtime.reader(services::APF_COMMAND)?,
             joints: runtime.publisher(services::ROBOT_JOINT_STATE)?,
             rejected: 0,
+            logged: BackendStatus::Active,
         })
     }
 }
 
-/// Runs the driver process until SIGTERM and the robot has stopped.
+/// Runs the driver process until SIGTERM and the robot has stopped, or until a fatal
+/// backend error.
 ///
 /// # Errors
-/// [`ProcessError`] naming what failed at start-up, in the loop or at shutdown.
+/// [`ProcessError`] naming what failed at start-up, in the loop or at shutdown; a fatal
+/// backend error ([`ProcessError::Backend`]) after the runtime has shut down.
 pub fn main() -> Result<(), ProcessError> {
     let mut runtime = Runtime::new(RuntimeOptions::from_env()?)?;
     let mut process = DriverProcess::new(&runtime)?;
     runtime.run(&mut process)?;
+    if let Some(e) = process.fatal_error() {
+        return Err(ProcessError::Backend(e.clone()));
+    }
     process.cycle.deactivate()?;
     Ok(())
 }

@@ -15,7 +15,7 @@ use dapf_ipc_types::services::{self, create_publisher, PortCreateError, ServiceO
 use dapf_ipc_types::{Health, LiveConfig, SampleHeader, ValidationError};
 use dapf_runtime::{
     cleanup_dead_nodes, iceoryx2_config, install_signal_handlers, list_nodes, monotonic_ns,
-    remove_instance_segment, shutdown_requested, take_hangup, IoxConfigError, LatestReader,
+    remove_instance_segment, shutdown_requested, take_hangup, IoxConfigError, LatestReader, Trust,
     ReaderCreateError, HEARTBEAT_PERIOD_NS,
 };
 use iceoryx2::port::publisher::Publisher;
@@ -187,7 +187,8 @@ impl Port {
     fn new(node: &Node<ipc::Service>, name: &str) -> Result<Self, DaemonError> {
         Ok(Self {
             pid: None,
-            reader: LatestReader::new(node, &services::health_service(name))?,
+            // Heartbeats count only from the supervisor's own children.
+            reader: LatestReader::new(node, &services::health_service(name), Trust::Children)?,
             health: None,
             output: None,
         })

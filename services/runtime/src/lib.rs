@@ -58,6 +58,7 @@ mod signals;
 mod stats;
 
 use std::path::PathBuf;
+mod trust;
 
 use dapf_config::{Config as DapfConfig, ConfigError};
 use dapf_ipc_types::services::{
@@ -80,6 +81,7 @@ pub use logging::{init_logging, LogGuard, LOG_SUFFIX};
 pub use reader::{LatestFrameReader, LatestReader, ReaderCreateError};
 pub use rt::{apply_rt, RtReport, RtRequest};
 pub use signals::{install_signal_handlers, request_shutdown, shutdown_requested, take_hangup};
+pub use trust::Trust;
 pub use stats::{CycleReport, CycleStats};
 
 /// Heartbeat period, ns (10 Hz).
@@ -363,7 +365,8 @@ impl Runtime {
         )?;
         health.warnings = rt.warnings;
         health.set_last_error(&rt.messages.join("; "));
-        let live = LatestReader::new(&node, services::CONFIG_LIVE)?;
+        // Only the supervisor that started this process configures it.
+        let live = LatestReader::new(&node, services::CONFIG_LIVE, Trust::Parent)?;
         let mut runtime = Self {
             name: options.name,
             config: options.config,
@@ -454,9 +457,11 @@ impl Runtime {
         Ok(publisher)
     }
 
-    /// A validating latest-sample reader of the message service `service`.
+    /// A validating latest-sample reader of the message service `service` that takes
+    /// only the samples of this process's siblings (the other stages of its supervisor)
+    /// and its own ([`Trust::Siblings`]).
     pub fn reader<T: Message>(&self, service: &str) -> Result<LatestReader<T>, RuntimeInitError> {
-        Ok(LatestReader::new(&self.node, service)?)
+        Ok(LatestReader::new(&self.node, service, Trust::Siblings)?)
     }
 
     /// A validating latest-frame reader of the frame service `service` (depth `u16` or
@@ -465,7 +470,7 @@ impl Runtime {
         &self,
         service: &str,
     ) -> Result<LatestFrameReader<P>, RuntimeInitError> {
-        Ok(LatestFrameReader::new(&self.node, service)?)
+        Ok(LatestFrameReader::new(&self.node, service, Trust::Siblings)?)
     }
 
     /// The heartbeat as it will be sent next.

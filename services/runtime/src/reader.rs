@@ -1,13 +1,16 @@
 //! Latest-sample readers that validate what they read.
 
 use dapf_ipc_types::services::{
-    open_frame_service, open_service, FramePixel, Message, ServiceOpenError,
+    open_frame_service, open_service, FramePixel, FrameService, Message, MessageService,
+    ServiceOpenError,
 };
 use dapf_ipc_types::{validate_color_frame, validate_depth_frame, FrameEncoding, FrameHeader};
 use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+
+use crate::trust::{publisher_node, Gate, Trust};
 
 /// Failure to create a [`LatestReader`].
 #[non_exhaustive]
@@ -22,8 +25,12 @@ pub enum ReaderCreateError {
 }
 
 /// A subscriber that always returns the newest valid sample and never blocks; samples that
-/// fail `validate()` are dropped and counted.
+/// fail `validate()`, or come from a publisher its [`Trust`] refuses, are dropped and
+/// counted.
 pub struct LatestReader<T: Message> {
+    name: String,
+    service: MessageService<ipc::Service, T>,
+    gate: Gate,
     subscriber: Subscriber<ipc::Service, T, ()>,
     latest: Option<T>,
     fresh: bool,
@@ -40,13 +47,21 @@ impl<T: Message> core::fmt::Debug for LatestReader<T> {
 }
 
 impl<T: Message> LatestReader<T> {
-    /// Subscribes to the message service `name` (opened with `T::LIMITS`).
-    pub fn new(node: &Node<ipc::Service>, name: &str) -> Result<Self, ReaderCreateError> {
+    /// Subscribes to the message service `name` (opened with `T::LIMITS`), taking the
+    /// samples of the publishers `trust` admits.
+    pub fn new(
+        node: &Node<ipc::Service>,
+        name: &str,
+        trust: Trust,
+    ) -> Result<Self, ReaderCreateError> {
         let service = open_service::<ipc::Service, T>(node, name)?;
         // Only the newest sample matters: a buffer of one, whatever the service allows.
         let subscriber = service.subscriber_builder().buffer_size(1).create()?;
         let _ = subscriber.update_connections();
         Ok(Self {
+            name: name.to_owned(),
+            service,
+            gate: Gate::new(trust),
             subscriber,
             latest: None,
             fresh: false,
@@ -59,6 +74,14 @@ impl<T: Message> LatestReader<T> {
     pub fn poll(&mut self) -> Option<&T> {
         self.fresh = false;
         while let Ok(Some(sample)) = self.subscriber.receive() {
+            let id = sample.header().publisher_id();
+            if !self
+                .gate
+                .admits(&self.name, id, || publisher_node!(self.service, id))
+            {
+                self.rejected += 1;
+                continue;
+            }
             let value = *sample.payload();
             if value.validate().is_ok() {
                 self.latest = Some(value);
@@ -80,7 +103,7 @@ impl<T: Message> LatestReader<T> {
         self.latest.as_ref()
     }
 
-    /// Samples rejected by validation.
+    /// Samples rejected by validation or refused by trust.
     #[must_use]
     pub fn rejected(&self) -> u64 {
         self.rejected
@@ -94,6 +117,9 @@ impl<T: Message> LatestReader<T> {
 /// It keeps one sample borrowed while it waits for the next, so the service's
 /// `subscriber_max_borrowed_samples` must be at least 2 (`FRAME_LIMITS` has 2).
 pub struct LatestFrameReader<P: FramePixel> {
+    name: String,
+    service: FrameService<ipc::Service, P>,
+    gate: Gate,
     subscriber: Subscriber<ipc::Service, [P], FrameHeader>,
     latest: Option<Sample<ipc::Service, [P], FrameHeader>>,
     rejected: u64,
@@ -112,12 +138,20 @@ impl<P: FramePixel> core::fmt::Debug for LatestFrameReader<P> {
 }
 
 impl<P: FramePixel> LatestFrameReader<P> {
-    /// Subscribes to the frame service `name` (opened with `FRAME_LIMITS`).
-    pub fn new(node: &Node<ipc::Service>, name: &str) -> Result<Self, ReaderCreateError> {
+    /// Subscribes to the frame service `name` (opened with `FRAME_LIMITS`), taking the
+    /// frames of the publishers `trust` admits.
+    pub fn new(
+        node: &Node<ipc::Service>,
+        name: &str,
+        trust: Trust,
+    ) -> Result<Self, ReaderCreateError> {
         let service = open_frame_service::<ipc::Service, P>(node, name)?;
         let subscriber = service.subscriber_builder().create()?;
         let _ = subscriber.update_connections();
         Ok(Self {
+            name: name.to_owned(),
+            service,
+            gate: Gate::new(trust),
             subscriber,
             latest: None,
             rejected: 0,
@@ -129,6 +163,14 @@ impl<P: FramePixel> LatestFrameReader<P> {
     pub fn poll(&mut self) -> bool {
         let mut fresh = false;
         while let Ok(Some(sample)) = self.subscriber.receive() {
+            let id = sample.header().publisher_id();
+            if !self
+                .gate
+                .admits(&self.name, id, || publisher_node!(self.service, id))
+            {
+                self.rejected += 1;
+                continue;
+            }
             let header = sample.user_header();
             let valid = match P::ENCODING {
                 FrameEncoding::Depth16 => validate_depth_frame(header, sample.payload().len()),
@@ -152,7 +194,7 @@ impl<P: FramePixel> LatestFrameReader<P> {
         self.latest.as_ref().map(|s| (s.user_header(), s.payload()))
     }
 
-    /// Frames rejected by validation.
+    /// Frames rejected by validation or refused by trust.
     #[must_use]
     pub fn rejected(&self) -> u64 {
         self.rejected

@@ -4,7 +4,7 @@
 
 use dapf_ipc_types::services::{create_frame_publisher, open_depth_service};
 use dapf_ipc_types::{CameraIntrinsics, FrameEncoding, FrameHeader, Pose, SampleHeader};
-use dapf_runtime::{remove_instance_segment, LatestFrameReader};
+use dapf_runtime::{remove_instance_segment, LatestFrameReader, Trust};
 use dapf_testkit::IsolatedIox;
 use iceoryx2::port::update_connections::UpdateConnections;
 
@@ -39,7 +39,7 @@ fn the_newest_valid_frame_is_held_and_invalid_ones_are_counted() {
     let name = "scene/obstacles";
     let service = open_depth_service(&node, name).unwrap();
     let publisher = create_frame_publisher(&service, W, H).unwrap();
-    let mut reader = LatestFrameReader::<u16>::new(&node, name).unwrap();
+    let mut reader = LatestFrameReader::<u16>::new(&node, name, Trust::Any).unwrap();
     let _ = publisher.update_connections();
     let send = |seq: u64, fx: f64| {
         let mut frame = publisher.loan_slice_uninit((W * H) as usize).unwrap();

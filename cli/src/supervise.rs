@@ -13,12 +13,12 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, Context, Result};
 use clap::{Args, Subcommand};
 use dapf_config::{Config, SupervisorSection};
-use dapf_runtime::{cleanup_dead_nodes, iceoryx2_config};
+use dapf_runtime::{cleanup_dead_nodes, iceoryx2_config, list_nodes};
 use dapf_scenario::SCHEMAS;
 use nix::sys::signal::{kill, killpg, Signal};
 use nix::unistd::Pid;
 
-use dapf_supervisor::daemon::{self, EXIT_ALREADY_RUNNING};
+use dapf_supervisor::daemon::{self, DaemonError, EXIT_ALREADY_RUNNING};
 use dapf_supervisor::state::{self, Paths, Phase, Status};
 
 /// The default configuration file.
@@ -183,12 +183,21 @@ pub fn start(args: StartArgs) -> Result<ExitCode> {
             ),
         ));
     }
-    let iox = iceoryx2_config(&config.supervisor.iceoryx2_prefix)?;
+    let prefix = &config.supervisor.iceoryx2_prefix;
+    let iox = iceoryx2_config(prefix)?;
     let cleaned = cleanup_dead_nodes(&iox);
     if cleaned > 0 {
         println!("removed the stale resources of {cleaned} dead iceoryx2 nodes");
     }
     let _ = std::fs::remove_file(paths.status_file());
+    let nodes = list_nodes(&iox).alive;
+    if !nodes.is_empty() {
+        let prefix = prefix.clone();
+        return Err(fail(
+            1,
+            DaemonError::PrefixInUse { prefix, nodes }.to_string(),
+        ));
+    }
     if args.foreground {
         let code = daemon::run(&paths.config_file, &SCHEMAS)?;
         return Ok(ExitCode::from(u8::try_from(code).unwrap_or(1)));

@@ -15,8 +15,8 @@ use dapf_ipc_types::services::{self, create_publisher, PortCreateError, ServiceO
 use dapf_ipc_types::{Health, LiveConfig, SampleHeader, ValidationError};
 use dapf_runtime::{
     cleanup_dead_nodes, iceoryx2_config, install_signal_handlers, list_nodes, monotonic_ns,
-    remove_instance_segment, shutdown_requested, take_hangup, IoxConfigError, LatestReader, Trust,
-    ReaderCreateError, HEARTBEAT_PERIOD_NS,
+    remove_instance_segment, shutdown_requested, take_hangup, IoxConfigError, LatestReader,
+    ReaderCreateError, Trust, HEARTBEAT_PERIOD_NS,
 };
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -64,6 +64,18 @@ pub enum DaemonError {
     /// `supervisor.iceoryx2_prefix` is invalid.
     #[error(transparent)]
     Iceoryx2Config(#[from] IoxConfigError),
+    /// Another instance (or a tool) runs on this instance's iceoryx2 services.
+    #[error(
+        "supervisor.iceoryx2_prefix = \"{prefix}\" is in use by live iceoryx2 nodes [{}] \
+         (another dapf instance or a tool): give this instance its own prefix",
+        nodes.join(", ")
+    )]
+    PrefixInUse {
+        /// The prefix.
+        prefix: String,
+        /// The names of its live nodes.
+        nodes: Vec<String>,
+    },
     /// A process's heartbeat reader could not be created.
     #[error(transparent)]
     HeartbeatReader(#[from] ReaderCreateError),
@@ -271,6 +283,17 @@ pub fn run(config_file: &Path, schemas: &'static [SectionSchema]) -> Result<i32,
         );
         return Ok(EXIT_ALREADY_RUNNING);
     };
+    // One system per set of services: a second one would command the same robot.
+    let prefix = &config.supervisor.iceoryx2_prefix;
+    let iox = iceoryx2_config(prefix)?;
+    cleanup_dead_nodes(&iox);
+    let nodes = list_nodes(&iox).alive;
+    if !nodes.is_empty() {
+        return Err(DaemonError::PrefixInUse {
+            prefix: prefix.clone(),
+            nodes,
+        });
+    }
     let pid_file = paths.pid_file();
     fs::write(&pid_file, format!("{}\n", std::process::id())).map_err(|source| {
         DaemonError::WritePid {

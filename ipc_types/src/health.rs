@@ -95,7 +95,10 @@ impl fmt::Display for ProcessState {
 
 /// A process's heartbeat, published at 10 Hz on `health/<name>`.
 ///
-/// Cycle statistics cover the process's main loop since it started. Text fields are
+/// Cycle statistics cover the process's main loop since it started: every cycle, whether
+/// it did work or only polled. Frame statistics cover only the frames a frame-driven stage
+/// reported (the camera the frames it produced, segmentation and the APF the frames they
+/// consumed); they are all 0 for a stage that reports none (the driver). Text fields are
 /// NUL-padded UTF-8; use [`Health::set_name`]/[`Health::name`] and
 /// [`Health::set_last_error`]/[`Health::last_error`]. The all-zero [`Default`] (empty
 /// name) does not pass [`Health::validate`].
@@ -103,7 +106,7 @@ impl fmt::Display for ProcessState {
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
-    type_name("dapf::Health/v1")
+    type_name("dapf::Health/v2")
 )]
 #[repr(C)]
 pub struct Health {
@@ -123,8 +126,18 @@ pub struct Health {
     pub cycle_p99_us: f64,
     /// Longest cycle time, µs; `>= 0`.
     pub cycle_max_us: f64,
-    /// Cycles that ended after their deadline.
+    /// Cycles that ended after their deadline. A stage that polls for frames has no
+    /// deadline in a cycle that found no new frame (a poll); see `dapf_runtime::Deadline`.
     pub deadline_misses: u64,
+    /// Frames processed (produced by a source, consumed by a stage) since start.
+    pub frames: u64,
+    /// Frames processed per second over about the last second; `>= 0`, 0 when
+    /// [`Health::frames`] is 0.
+    pub frame_rate_hz: f64,
+    /// Frames never processed because a newer one arrived first, since start: the gaps in
+    /// the sequence numbers of consecutive processed frames (`seq` 7 after 4 is 2 misses);
+    /// 0 when [`Health::frames`] is 0.
+    pub frame_misses: u64,
     /// Input samples rejected by validation.
     pub rejected_samples: u64,
     /// `LiveConfig::generation` the process runs with; 0 before the first one.
@@ -201,9 +214,10 @@ impl Health {
         );
     }
 
-    /// Rejects a pid outside `[1, MAX_PID]`, an unknown state, non-finite or negative rate
-    /// and cycle times, a non-finite probe, unknown warning bits, a non-zero reserved field, and a name or last
-    /// error that is not NUL-padded UTF-8 (or an empty name).
+    /// Rejects a pid outside `[1, MAX_PID]`, an unknown state, non-finite or negative rates
+    /// and cycle times, a frame rate or frame misses without any frame, a non-finite probe,
+    /// unknown warning bits, a non-zero reserved field, and a name or last error that is not
+    /// NUL-padded UTF-8 (or an empty name).
     pub fn validate(&self) -> Result<(), ValidationError> {
         self.header.validate()?;
         check_integer(Field::new("Health.pid"), self.pid.into(), 1, MAX_PID.into())?;
@@ -213,8 +227,18 @@ impl Health {
             ("Health.cycle_p50_us", self.cycle_p50_us),
             ("Health.cycle_p99_us", self.cycle_p99_us),
             ("Health.cycle_max_us", self.cycle_max_us),
+            ("Health.frame_rate_hz", self.frame_rate_hz),
         ] {
             check_range(Field::new(path), value, Range::AtLeast(0.0))?;
+        }
+        if self.frames == 0 {
+            // No frame, no frame rate and nothing skipped between frames.
+            check_range(
+                Field::new("Health.frame_rate_hz"),
+                self.frame_rate_hz,
+                Range::AtMost(0.0),
+            )?;
+            check_integer(Field::new("Health.frame_misses"), self.frame_misses, 0, 0)?;
         }
         check_range(
             Field::new("Health.probe"),
@@ -254,6 +278,9 @@ impl Default for Health {
             cycle_p99_us: 0.0,
             cycle_max_us: 0.0,
             deadline_misses: 0,
+            frames: 0,
+            frame_rate_hz: 0.0,
+            frame_misses: 0,
             rejected_samples: 0,
             config_generation: 0,
             probe: 0.0,
@@ -278,6 +305,9 @@ impl fmt::Debug for Health {
             .field("cycle_p99_us", &self.cycle_p99_us)
             .field("cycle_max_us", &self.cycle_max_us)
             .field("deadline_misses", &self.deadline_misses)
+            .field("frames", &self.frames)
+            .field("frame_rate_hz", &self.frame_rate_hz)
+            .field("frame_misses", &self.frame_misses)
             .field("rejected_samples", &self.rejected_samples)
             .field("config_generation", &self.config_generation)
             .field("probe", &self.probe)
@@ -306,6 +336,9 @@ mod tests {
         h.cycle_p50_us = 21.0;
         h.cycle_p99_us = 48.5;
         h.cycle_max_us = 180.0;
+        h.frames = 900;
+        h.frame_rate_hz = 30.0;
+        h.frame_misses = 3;
         h.warnings = warnings::RT_PRIORITY_DENIED | warnings::MLOCK_DENIED;
         h
     }
@@ -469,6 +502,63 @@ mod tests {
         assert!(matches!(
             h.validate(),
             Err(ValidationError::NotFinite { field, .. }) if field == Field::new("Health.cycle_max_us")
+        ));
+    }
+
+    #[test]
+    fn frame_figures_are_checked() {
+        let h = Health {
+            frame_rate_hz: f64::NAN,
+            ..health()
+        };
+        assert!(matches!(
+            h.validate(),
+            Err(ValidationError::NotFinite { field, .. }) if field == Field::new("Health.frame_rate_hz")
+        ));
+        let h = Health {
+            frame_rate_hz: -0.5,
+            ..health()
+        };
+        assert_eq!(
+            h.validate(),
+            Err(ValidationError::OutOfRange {
+                field: Field::new("Health.frame_rate_hz"),
+                value: -0.5,
+                allowed: Range::AtLeast(0.0)
+            })
+        );
+        let h = Health {
+            frame_rate_hz: f64::INFINITY,
+            ..health()
+        };
+        assert!(h.validate().is_err());
+        // A stage that reports no frames (the driver) has all frame figures 0.
+        let none = Health {
+            frames: 0,
+            frame_rate_hz: 0.0,
+            frame_misses: 0,
+            ..health()
+        };
+        assert_eq!(none.validate(), Ok(()));
+        let h = Health {
+            frame_rate_hz: 30.0,
+            ..none
+        };
+        assert_eq!(
+            h.validate(),
+            Err(ValidationError::OutOfRange {
+                field: Field::new("Health.frame_rate_hz"),
+                value: 30.0,
+                allowed: Range::AtMost(0.0)
+            })
+        );
+        let h = Health {
+            frame_misses: 2,
+            ..none
+        };
+        assert!(matches!(
+            h.validate(),
+            Err(ValidationError::IntegerOutOfRange { field, value: 2, .. }) if field == Field::new("Health.frame_misses")
         ));
     }
 

@@ -5,7 +5,7 @@
 //!
 //! Every type here is `#[repr(C)]`, `Copy` and fixed-size, holds no pointers, and derives
 //! iceoryx2's `ZeroCopySend` (feature `iceoryx2`) with an explicit type name that includes the schema version
-//! (`"dapf::JointState/v1"`, see [`SCHEMA_VERSION`]). iceoryx2 refuses to connect a
+//! (`"dapf::JointState/v1"`, `"dapf::Health/v2"`, see [`SCHEMA_VERSION`]). iceoryx2 refuses to connect a
 //! process to a service whose type name, size or alignment differs, so two builds with
 //! different layouts cannot exchange garbage.
 //!
@@ -87,6 +87,7 @@ pub use header::SampleHeader;
 pub use health::{warnings, Health, ProcessState, HEALTH_ERROR_LEN, HEALTH_NAME_LEN, MAX_PID};
 pub use joint::{JointState, MAX_JOINTS};
 
-/// Version of the wire schema; every type name ends in `/v<SCHEMA_VERSION>`. Bump it (and
-/// the type names) with any change to a type's layout or meaning.
-pub const SCHEMA_VERSION: u32 = 1;
+/// Version of the wire schema. Every type name ends in the version its type last changed in
+/// (`/v1` up to `/v<SCHEMA_VERSION>`; `Health` is `/v2`): with any change to a type's
+/// layout or meaning, bump this and give the changed type's name the new version.
+pub const SCHEMA_VERSION: u32 = 2;

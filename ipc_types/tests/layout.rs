@@ -1,5 +1,6 @@
 //! The wire layout of every type: size, alignment, field offsets and type name. A failure
-//! here means the schema changed: bump `SCHEMA_VERSION` and the type names with it.
+//! here means the schema changed: bump `SCHEMA_VERSION`, and the changed types' names to
+//! it.
 
 use core::mem::{align_of, offset_of, size_of};
 
@@ -86,7 +87,7 @@ fn apf_command_layout() {
 
 #[test]
 fn health_layout() {
-    assert_eq!(size_of::<Health>(), 280);
+    assert_eq!(size_of::<Health>(), 304);
     assert_eq!(align_of::<Health>(), 8);
     assert_eq!(offset_of!(Health, header), 0);
     assert_eq!(offset_of!(Health, pid), 32);
@@ -97,13 +98,16 @@ fn health_layout() {
     assert_eq!(offset_of!(Health, cycle_p99_us), 64);
     assert_eq!(offset_of!(Health, cycle_max_us), 72);
     assert_eq!(offset_of!(Health, deadline_misses), 80);
-    assert_eq!(offset_of!(Health, rejected_samples), 88);
-    assert_eq!(offset_of!(Health, config_generation), 96);
-    assert_eq!(offset_of!(Health, probe), 104);
-    assert_eq!(offset_of!(Health, warnings), 112);
-    assert_eq!(offset_of!(Health, reserved), 116);
-    assert_eq!(offset_of!(Health, name), 120);
-    assert_eq!(offset_of!(Health, last_error), 152);
+    assert_eq!(offset_of!(Health, frames), 88);
+    assert_eq!(offset_of!(Health, frame_rate_hz), 96);
+    assert_eq!(offset_of!(Health, frame_misses), 104);
+    assert_eq!(offset_of!(Health, rejected_samples), 112);
+    assert_eq!(offset_of!(Health, config_generation), 120);
+    assert_eq!(offset_of!(Health, probe), 128);
+    assert_eq!(offset_of!(Health, warnings), 136);
+    assert_eq!(offset_of!(Health, reserved), 140);
+    assert_eq!(offset_of!(Health, name), 144);
+    assert_eq!(offset_of!(Health, last_error), 176);
 }
 
 #[test]
@@ -118,19 +122,21 @@ fn live_config_layout() {
 }
 
 #[test]
-fn type_names_carry_the_schema_version() {
-    assert_eq!(SCHEMA_VERSION, 1);
+fn type_names_carry_the_schema_version_they_last_changed_in() {
+    assert_eq!(SCHEMA_VERSION, 2);
     let names = [
-        (type_name::<SampleHeader>(), "SampleHeader"),
-        (type_name::<Pose>(), "Pose"),
-        (type_name::<CameraIntrinsics>(), "CameraIntrinsics"),
-        (type_name::<FrameHeader>(), "FrameHeader"),
-        (type_name::<JointState>(), "JointState"),
-        (type_name::<ApfCommand>(), "ApfCommand"),
-        (type_name::<Health>(), "Health"),
-        (type_name::<LiveConfig>(), "LiveConfig"),
+        (type_name::<SampleHeader>(), "SampleHeader", 1),
+        (type_name::<Pose>(), "Pose", 1),
+        (type_name::<CameraIntrinsics>(), "CameraIntrinsics", 1),
+        (type_name::<FrameHeader>(), "FrameHeader", 1),
+        (type_name::<JointState>(), "JointState", 1),
+        (type_name::<ApfCommand>(), "ApfCommand", 1),
+        // v2: the frame statistics (frames, frame_rate_hz, frame_misses).
+        (type_name::<Health>(), "Health", 2),
+        (type_name::<LiveConfig>(), "LiveConfig", 1),
     ];
-    for (name, ty) in names {
-        assert_eq!(name, format!("dapf::{ty}/v{SCHEMA_VERSION}"));
+    for (name, ty, version) in names {
+        assert!(version <= SCHEMA_VERSION, "{ty}");
+        assert_eq!(name, format!("dapf::{ty}/v{version}"));
     }
 }

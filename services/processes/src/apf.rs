@@ -6,7 +6,9 @@
 //! command then carries shrunken limits (fail safe). Without a joint state younger than
 //! [`dapf_pipeline::JOINT_STATE_TIMEOUT_NS`] nothing is published, so the driver's own
 //! command timeout stops the robot. The health probe is the smallest control-point
-//! distance, m (ρ when nothing is within ρ).
+//! distance, m (ρ when nothing is within ρ). The heartbeat's frames are the obstacle frames
+//! taken in (frames/s, and obstacle frames never taken in because a newer one came first);
+//! every cycle has its period as deadline, frame or not.
 
 use crate::{apply_live_section, config_err, robot, ProcessError};
 use dapf_apf::ApfSection;
@@ -48,7 +50,11 @@ impl Stage for ApfProcess {
         self.joints.poll();
         let rejected = self.obstacles.rejected() + self.joints.rejected();
         cycle.count_rejected(&mut self.rejected, rejected);
-        self.cycle.take_frame(self.obstacles.latest())?;
+        let frame = self.obstacles.latest();
+        let seq = frame.map(|(header, _)| header.header.seq);
+        if let (true, Some(seq)) = (self.cycle.take_frame(frame)?, seq) {
+            cycle.frame_processed(seq);
+        }
         // Stamped when sent: the joint state may be younger than the cycle's start.
         if let Some(command) = self
             .cycle

@@ -2,7 +2,8 @@
 //! rendering (simulation) or reading (replay) one depth + colour frame straight into
 //! loaned `camera/depth` and `camera/color` shared-memory samples, the robot drawn at the
 //! latest `robot/joint_state`. Frame `seq` shows the scene at `t = (seq − 1) / rate_hz`,
-//! stamped with the cycle's start (the exposure time); the health probe is `t`, s.
+//! stamped with the cycle's start (the exposure time); the health probe is `t`, s. The
+//! heartbeat's frames are the frames sent.
 
 use dapf_camera::CameraConfig;
 use dapf_ipc_types::{services, FrameHeader, JointState};
@@ -56,6 +57,7 @@ impl Stage for CameraProcess {
         color
             .send()
             .map_err(|e| format!("camera/color send: {e:?}"))?;
+        cycle.frame_processed(frame.depth.header.seq);
         cycle.set_probe(frame.t_s);
         Ok(())
     }

@@ -6,12 +6,17 @@
 //! loaned `scene/obstacles` and `scene/workpieces` samples, which keep the camera frame's
 //! exposure stamp and name it as their source. The health probe is the obstacle pixel
 //! count.
+//!
+//! The heartbeat's frames are the camera frames segmented (frames/s, and camera frames
+//! never segmented because a newer one came first). The 2 ms poll is no deadline
+//! ([`Deadline::PerFrame`]): a poll that finds no new frame is only a poll, and a frame is
+//! late when segmenting it takes longer than one camera frame period.
 
 use dapf_camera::CameraConfig;
 use dapf_ipc_types::{services, FrameHeader, JointState};
-use dapf_pipeline::SegmentationCycle;
+use dapf_pipeline::{period_ns, SegmentationCycle};
 use dapf_runtime::{
-    Cycle, LatestFrameReader, LatestReader, Runtime, RuntimeOptions, Stage, StageError,
+    Cycle, Deadline, LatestFrameReader, LatestReader, Runtime, RuntimeOptions, Stage, StageError,
 };
 use dapf_segmentation::SegmentationConfig;
 use iceoryx2::port::publisher::Publisher;
@@ -35,11 +40,19 @@ pub struct SegmentationProcess {
     obstacles: FramePublisher,
     workpieces: FramePublisher,
     rejected: u64,
+    /// One camera frame period, ns: the time a frame may take.
+    frame_period_ns: u64,
 }
 
 impl Stage for SegmentationProcess {
     fn period_ns(&self) -> u64 {
         POLL_PERIOD_NS
+    }
+
+    fn deadline(&self) -> Deadline {
+        Deadline::PerFrame {
+            budget_ns: self.frame_period_ns,
+        }
     }
 
     fn apply_live(&mut self, toml: &str) -> Result<(), StageError> {
@@ -81,14 +94,16 @@ impl Stage for SegmentationProcess {
             .workpieces
             .loan_slice(depth.len())
             .map_err(|e| format!("scene/workpieces loan: {e:?}"))?;
-        let Some(out) = self.cycle.step(
+        let out = self.cycle.step(
             &ready,
             depth,
             color.map(|(_, c)| c),
             obstacles.payload_mut(),
             workpieces.payload_mut(),
-        )?
-        else {
+        )?;
+        // Segmented, even while a background model warms up on it.
+        cycle.frame_processed(depth_header.header.seq);
+        let Some(out) = out else {
             return Ok(()); // A background model warming up.
         };
         *obstacles.user_header_mut() = out.header;
@@ -133,6 +148,7 @@ impl SegmentationProcess {
                 camera.height,
             )?,
             rejected: 0,
+            frame_period_ns: period_ns(camera.rate_hz),
         })
     }
 }

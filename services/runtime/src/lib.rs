@@ -9,7 +9,9 @@
 //!   [`dapf_ipc_types::services`], and validating latest-sample readers
 //!   ([`Runtime::reader`], [`LatestReader`]);
 //! - a 10 Hz heartbeat on `health/<name>`: pid, state, cycles, measured rate, cycle-time
-//!   p50/p99/max, deadline misses, rejected samples, config generation, last error;
+//!   p50/p99/max, deadline misses, the frames a frame-driven stage reports
+//!   ([`Cycle::frame_processed`]: frames/s, frames missed), rejected samples, config
+//!   generation, last error;
 //! - the live configuration from `config/live`, handed to [`Stage::apply_live`];
 //! - SIGTERM/SIGINT: the loop ends and [`Stage::stop_step`] runs until the stage is done
 //!   (the driver's controlled stop);
@@ -56,9 +58,9 @@ mod reader;
 mod rt;
 mod signals;
 mod stats;
+mod trust;
 
 use std::path::PathBuf;
-mod trust;
 
 use dapf_config::{Config as DapfConfig, ConfigError};
 use dapf_ipc_types::services::{
@@ -79,10 +81,10 @@ pub use iox::{
 };
 pub use logging::{init_logging, LogGuard, LOG_SUFFIX};
 pub use reader::{LatestFrameReader, LatestReader, ReaderCreateError};
+pub use trust::Trust;
 pub use rt::{apply_rt, RtReport, RtRequest};
 pub use signals::{install_signal_handlers, request_shutdown, shutdown_requested, take_hangup};
-pub use trust::Trust;
-pub use stats::{CycleReport, CycleStats};
+pub use stats::{CycleReport, CycleStats, FrameReport, FrameStats};
 
 /// Heartbeat period, ns (10 Hz).
 pub const HEARTBEAT_PERIOD_NS: u64 = 100_000_000;
@@ -251,6 +253,9 @@ pub struct Cycle<'a> {
     /// The simulated time of a [`Runtime::cycle_at`] cycle; `None` on the real clock.
     simulated_ns: Option<u64>,
     health: &'a mut Health,
+    frames: &'a mut FrameStats,
+    /// Whether this cycle processed a new frame.
+    framed: bool,
 }
 
 impl Cycle<'_> {
@@ -268,6 +273,22 @@ impl Cycle<'_> {
         }
     }
 
+    /// Reports that this cycle processed the frame with sequence number `seq`: a source
+    /// (the camera) the frame it produced, a stage the frame it consumed. The heartbeat
+    /// carries the frames per second and the frames missed: when `seq` is more than one
+    /// past the frame reported before, the frames in between were never processed (a newer
+    /// one came first). Reporting the frame reported last again does nothing. In a stage
+    /// with [`Deadline::PerFrame`] this makes the cycle a frame cycle rather than a poll.
+    pub fn frame_processed(&mut self, seq: u64) {
+        self.framed |= self.frames.record(seq);
+    }
+
+    /// Whether [`Cycle::frame_processed`] recorded a new frame in this cycle.
+    #[must_use]
+    pub fn processed_frame(&self) -> bool {
+        self.framed
+    }
+
     /// Counts input samples the stage rejected: `total` is the sum of its readers'
     /// [`LatestReader::rejected`] counters, `seen` what an earlier cycle already counted
     /// (the stage keeps it; it is updated here).
@@ -277,10 +298,46 @@ impl Cycle<'_> {
     }
 }
 
+/// What a cycle of a stage must finish by; a cycle that does not is a deadline miss.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Deadline {
+    /// The period is the deadline: every cycle must end by the next tick, and a cycle
+    /// released after skipped ticks (the previous one overran) is late too. A control loop
+    /// (the APF, the driver) or a source (the camera).
+    Period,
+    /// The period is only how often the stage polls for a new frame. A cycle that processed
+    /// none ([`Cycle::frame_processed`]) is a poll, never a miss, however late it ran; a
+    /// cycle that processed one misses when it ends more than `budget_ns` after its
+    /// release (segmentation: one camera frame period, after which it falls behind).
+    PerFrame {
+        /// The time a frame may take, ns.
+        budget_ns: u64,
+    },
+}
+
+impl Deadline {
+    /// Whether a cycle released at `tick` that ended at `end_ns` (having processed a frame
+    /// when `framed`) missed its deadline.
+    #[must_use]
+    pub fn missed(self, tick: &Tick, end_ns: u64, framed: bool) -> bool {
+        match self {
+            Deadline::Period => end_ns > tick.deadline_ns || tick.skipped > 0,
+            Deadline::PerFrame { budget_ns } => {
+                framed && end_ns.saturating_sub(tick.release_ns) > budget_ns
+            }
+        }
+    }
+}
+
 /// A stage as the runtime drives it: periodic steps, live configuration, a shutdown.
 pub trait Stage {
     /// Period of the main loop, ns.
     fn period_ns(&self) -> u64;
+
+    /// What a cycle must finish by; the default is the period.
+    fn deadline(&self) -> Deadline {
+        Deadline::Period
+    }
 
     /// Applies a new live configuration (TOML of stage sections, see
     /// `dapf_config::Config::live_toml`); an error keeps the previous values.
@@ -312,6 +369,7 @@ pub struct Runtime {
     live_seen: u64,
     live_rejected: u64,
     stats: CycleStats,
+    frames: FrameStats,
     seq: u64,
     next_heartbeat_ns: u64,
     _log: LogGuard,
@@ -378,6 +436,7 @@ impl Runtime {
             live_seen: 0,
             live_rejected: 0,
             stats: CycleStats::new(now),
+            frames: FrameStats::new(now),
             seq: 0,
             next_heartbeat_ns: now,
             _log: log,
@@ -491,6 +550,10 @@ impl Runtime {
         h.cycle_p99_us = report.p99_us;
         h.cycle_max_us = report.max_us;
         h.deadline_misses = report.deadline_misses;
+        let frames = self.frames.report(now_ns);
+        h.frames = frames.frames;
+        h.frame_rate_hz = frames.rate_hz;
+        h.frame_misses = frames.misses;
         self.health_publisher
             .send_copy(*h)
             .map_err(RunError::Heartbeat)?;
@@ -542,6 +605,8 @@ impl Runtime {
             index,
             simulated_ns: Some(now_ns),
             health: &mut self.health,
+            frames: &mut self.frames,
+            framed: false,
         };
         f(&mut cycle)
     }
@@ -552,6 +617,7 @@ impl Runtime {
     /// and a last heartbeat saying stopped.
     pub fn run<S: Stage>(&mut self, stage: &mut S) -> Result<(), RunError> {
         let mut clock = PeriodicClock::new(stage.period_ns());
+        let deadline = stage.deadline();
         let mut index = 0;
         loop {
             // Slow loops still heartbeat at 10 Hz.
@@ -574,9 +640,12 @@ impl Runtime {
                 index,
                 simulated_ns: None,
                 health: &mut self.health,
+                frames: &mut self.frames,
+                framed: false,
             };
             cycle.count_rejected(&mut self.live_rejected, live_rejected);
             let result = stage.step(&mut cycle);
+            let framed = cycle.framed;
             index += 1;
             let mut changed = false;
             match result {
@@ -598,7 +667,7 @@ impl Runtime {
             }
             let end = monotonic_ns();
             self.stats
-                .record(end - start, end > tick.deadline_ns || tick.skipped > 0);
+                .record(end - start, deadline.missed(&tick, end, framed));
             // A state change is reported at once, the rest at 10 Hz.
             if changed || end >= self.next_heartbeat_ns {
                 self.heartbeat(end)?;
@@ -615,6 +684,8 @@ impl Runtime {
                 index,
                 simulated_ns: None,
                 health: &mut self.health,
+                frames: &mut self.frames,
+                framed: false,
             };
             index += 1;
             let now_ns = cycle.now_ns;
@@ -629,5 +700,48 @@ impl Runtime {
         self.heartbeat(monotonic_ns())?;
         tracing::info!("{} stopped", self.name);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_poll_is_never_a_deadline_miss() {
+        // A 2 ms poll: released at 10 ms, due by 12 ms.
+        let on_time = Tick {
+            release_ns: 10_000_000,
+            deadline_ns: 12_000_000,
+            skipped: 0,
+        };
+        // Released after a 5 ms frame cycle made it skip two ticks.
+        let after_a_frame = Tick {
+            skipped: 2,
+            ..on_time
+        };
+        let period = Deadline::Period;
+        assert!(!period.missed(&on_time, 11_000_000, false));
+        assert!(period.missed(&on_time, 15_000_000, true), "a 5 ms cycle");
+        assert!(period.missed(&after_a_frame, 10_100_000, false));
+
+        // Polling for 30 Hz frames: only a frame cycle over 33 ms is late.
+        let per_frame = Deadline::PerFrame {
+            budget_ns: 33_333_333,
+        };
+        assert!(!per_frame.missed(&after_a_frame, 10_100_000, false));
+        assert!(
+            !per_frame.missed(&on_time, 60_000_000, false),
+            "a slow poll"
+        );
+        assert!(
+            !per_frame.missed(&on_time, 15_000_000, true),
+            "a 5 ms frame"
+        );
+        assert!(!per_frame.missed(&after_a_frame, 15_000_000, true));
+        assert!(
+            per_frame.missed(&on_time, 45_000_000, true),
+            "a 35 ms frame"
+        );
     }
 }

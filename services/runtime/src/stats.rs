@@ -1,4 +1,4 @@
-//! Cycle-time statistics without allocation after construction.
+//! Cycle-time and frame statistics without allocation after construction.
 
 /// Cycle times of the last [`CycleStats::WINDOW`] cycles (for p50/p99), the longest since
 /// start, deadline misses and the rate since the last report.
@@ -101,6 +101,107 @@ impl CycleStats {
     }
 }
 
+/// The frames a stage reported ([`crate::Cycle::frame_processed`]): how many, how many it
+/// never saw (gaps in their sequence numbers) and how many per second.
+///
+/// The rate is counted per heartbeat window and measured over the windows of about the
+/// last [`FrameStats::RATE_SPAN_NS`]: a 30 Hz camera puts 3 ± 1 frames into a 100 ms
+/// window, which alone would read 20 to 40 Hz.
+#[derive(Debug, Clone)]
+pub struct FrameStats {
+    frames: u64,
+    misses: u64,
+    last_seq: Option<u64>,
+    /// `(time, frames)` at the start of each of the latest windows, oldest first from
+    /// `oldest`; `len` of them are set.
+    windows: [(u64, u64); Self::WINDOWS],
+    oldest: usize,
+    len: usize,
+    rate_hz: f64,
+}
+
+/// A summary from [`FrameStats::report`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrameReport {
+    /// Frames since start.
+    pub frames: u64,
+    /// Frames per second over about the last [`FrameStats::RATE_SPAN_NS`].
+    pub rate_hz: f64,
+    /// Frames never processed because a newer one came first, since start.
+    pub misses: u64,
+}
+
+impl FrameStats {
+    /// The span the rate is measured over, ns (at least one window, at most this plus one).
+    pub const RATE_SPAN_NS: u64 = 1_000_000_000;
+
+    /// Windows kept: windows are at least [`CycleStats::MIN_RATE_INTERVAL_NS`] long, so
+    /// these cover more than [`FrameStats::RATE_SPAN_NS`].
+    const WINDOWS: usize = 32;
+
+    /// No frames yet; `now_ns` starts the first window.
+    #[must_use]
+    pub fn new(now_ns: u64) -> Self {
+        let mut windows = [(0, 0); Self::WINDOWS];
+        windows[0] = (now_ns, 0);
+        Self {
+            frames: 0,
+            misses: 0,
+            last_seq: None,
+            windows,
+            oldest: 0,
+            len: 1,
+            rate_hz: 0.0,
+        }
+    }
+
+    /// Records the processed frame `seq`; `false` (nothing recorded) when it is the frame
+    /// recorded last. A `seq` more than one past the previous one counts the frames in
+    /// between as missed; the first frame and one whose `seq` went back (its source
+    /// restarted) count none.
+    pub fn record(&mut self, seq: u64) -> bool {
+        match self.last_seq {
+            Some(last) if seq == last => return false,
+            Some(last) if seq > last => self.misses += seq - last - 1,
+            _ => {}
+        }
+        self.last_seq = Some(seq);
+        self.frames += 1;
+        true
+    }
+
+    /// The summary at `now_ns`. Closes the current window once it is at least
+    /// [`CycleStats::MIN_RATE_INTERVAL_NS`] long (a report sooner repeats the previous
+    /// rate) and measures the rate from the newest window start at least
+    /// [`FrameStats::RATE_SPAN_NS`] before `now_ns` (the oldest one kept while there is
+    /// none that old).
+    pub fn report(&mut self, now_ns: u64) -> FrameReport {
+        let newest = self.windows[(self.oldest + self.len - 1) % Self::WINDOWS];
+        if now_ns.saturating_sub(newest.0) >= CycleStats::MIN_RATE_INTERVAL_NS {
+            let mut base = self.windows[self.oldest];
+            for i in 1..self.len {
+                let w = self.windows[(self.oldest + i) % Self::WINDOWS];
+                if now_ns.saturating_sub(w.0) < Self::RATE_SPAN_NS {
+                    break;
+                }
+                base = w;
+            }
+            self.rate_hz = (self.frames - base.1) as f64 * 1e9 / (now_ns - base.0) as f64;
+            if self.len == Self::WINDOWS {
+                self.oldest = (self.oldest + 1) % Self::WINDOWS;
+            } else {
+                self.len += 1;
+            }
+            self.windows[(self.oldest + self.len - 1) % Self::WINDOWS] = (now_ns, self.frames);
+        }
+        FrameReport {
+            frames: self.frames,
+            rate_hz: self.rate_hz,
+            misses: self.misses,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -140,5 +241,80 @@ mod tests {
         let r = stats.report(1);
         assert_eq!(r.p99_us, 2.0);
         assert_eq!(r.max_us, 1_000.0, "max is since start");
+    }
+
+    #[test]
+    fn sequence_gaps_are_misses() {
+        let mut frames = FrameStats::new(0);
+        assert!(
+            frames.record(5),
+            "the first frame: no gap counted before it"
+        );
+        assert!(frames.record(6));
+        assert!(!frames.record(6), "the same frame again is not a new one");
+        assert!(frames.record(9), "7 and 8 were never processed");
+        assert!(frames.record(10));
+        let r = frames.report(1_000_000_000);
+        assert_eq!((r.frames, r.misses), (4, 2));
+        assert!(frames.record(1), "the source restarted: no misses");
+        assert!(frames.record(3));
+        let r = frames.report(1_100_000_000);
+        assert_eq!((r.frames, r.misses), (6, 3));
+    }
+
+    #[test]
+    fn the_frame_rate_spans_the_windows_of_the_last_second() {
+        let mut frames = FrameStats::new(0);
+        let mut seq = 0;
+        let mut t = 0;
+        // 30 frames/s, reported every 100 ms: 3 or 4 frames per window alternately would
+        // read 30 and 40 Hz; over a second it is steady.
+        for window in 0..50_u64 {
+            for _ in 0..(3 + window % 2) {
+                seq += 1;
+                frames.record(seq);
+            }
+            t += 100_000_000;
+            let r = frames.report(t);
+            if window >= 10 {
+                assert!((r.rate_hz - 35.0).abs() <= 0.5, "{window}: {}", r.rate_hz);
+            }
+        }
+        assert_eq!(frames.report(t).misses, 0);
+        // Before a second has passed the rate is over what there is.
+        let mut frames = FrameStats::new(0);
+        for seq in 1..=3 {
+            frames.record(seq);
+        }
+        let r = frames.report(100_000_000);
+        assert!((r.rate_hz - 30.0).abs() < 1e-9, "{}", r.rate_hz);
+        // Too short a window repeats the rate.
+        frames.record(4);
+        assert_eq!(frames.report(120_000_000).rate_hz, r.rate_hz);
+        assert_eq!(frames.report(120_000_000).frames, 4);
+    }
+
+    #[test]
+    fn the_frame_rate_falls_to_zero_when_frames_stop() {
+        let mut frames = FrameStats::new(0);
+        let mut t = 0;
+        for seq in 1..=30 {
+            frames.record(seq);
+            t += 33_333_333;
+            frames.report(t);
+        }
+        let r = frames.report(t);
+        assert!((r.rate_hz - 30.0).abs() < 1.5, "{}", r.rate_hz);
+        for _ in 0..11 {
+            t += 100_000_000;
+            frames.report(t);
+        }
+        assert_eq!(frames.report(t + 100_000_000).rate_hz, 0.0);
+    }
+
+    #[test]
+    fn no_frames_no_rate() {
+        let mut frames = FrameStats::new(0);
+        assert_eq!(frames.report(1_000_000_000), FrameReport::default());
     }
 }

@@ -6,8 +6,8 @@ use core::fmt;
 #[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::*;
 
-use crate::error::{check_range, check_reserved, Field, Range, ValidationError};
-use crate::geometry::{CameraIntrinsics, Pose};
+use crate::error::{check_integer, check_range, check_reserved, Field, Range, ValidationError};
+use crate::geometry::{CameraIntrinsics, Pose, MAX_IMAGE_DIMENSION};
 use crate::header::SampleHeader;
 
 /// Pixel encoding of a frame, stored as `u32` in [`FrameHeader::encoding`].
@@ -111,9 +111,18 @@ impl FrameHeader {
     }
 
     /// Payload length, in elements, that this header describes: `width × height ×
-    /// channels`.
+    /// channels`. Rejects an unknown encoding and a width or height outside
+    /// `[1, MAX_IMAGE_DIMENSION]` (whose product could overflow).
     pub fn expected_payload_len(&self) -> Result<usize, ValidationError> {
-        Ok(self.intrinsics.pixel_count() * self.encoding()?.channels())
+        let channels = self.encoding()?.channels();
+        let max = u64::from(MAX_IMAGE_DIMENSION);
+        for (path, value) in [
+            ("CameraIntrinsics.width", self.intrinsics.width),
+            ("CameraIntrinsics.height", self.intrinsics.height),
+        ] {
+            check_integer(Field::new(path), value.into(), 1, max)?;
+        }
+        Ok(self.intrinsics.pixel_count() * channels)
     }
 
     /// Rejects a header with invalid stamps, intrinsics or pose, a non-positive depth
@@ -360,6 +369,31 @@ mod tests {
                 value: 1
             })
         );
+    }
+
+    #[test]
+    fn payload_length_of_an_oversized_image_is_refused() {
+        // u32::MAX² × 3 does not fit in a usize: no wrapped length, an error naming the field.
+        let mut huge = color_header();
+        huge.intrinsics.width = u32::MAX;
+        huge.intrinsics.height = u32::MAX;
+        assert_eq!(
+            huge.expected_payload_len(),
+            Err(ValidationError::IntegerOutOfRange {
+                field: Field::new("CameraIntrinsics.width"),
+                value: u32::MAX.into(),
+                min: 1,
+                max: MAX_IMAGE_DIMENSION.into()
+            })
+        );
+        huge.intrinsics.width = 640;
+        assert!(matches!(
+            huge.expected_payload_len(),
+            Err(ValidationError::IntegerOutOfRange { field, .. })
+                if field == Field::new("CameraIntrinsics.height")
+        ));
+        huge.intrinsics.height = MAX_IMAGE_DIMENSION;
+        assert_eq!(huge.expected_payload_len(), Ok(640 * 8192 * 3));
     }
 
     #[test]

@@ -1846,12 +1846,13 @@ const CONFIG_GAPS: [ConfigGap; 3] = [
     ConfigGap::AbsentKeyNoLine,
 ];
 
-/// Outcome of one configuration text: accepted, rejected, or rejected with a known gap.
+/// Outcome of one configuration text: accepted, rejected, or rejected with a known gap
+/// (and the error's message).
 fn check_config(
     text: &str,
     file: &str,
     schemas: &[dapf_config::SectionSchema],
-) -> Result<(Verdict, Option<ConfigGap>), String> {
+) -> Result<(Verdict, Option<(ConfigGap, String)>), String> {
     let syntax_ok = toml::de::DeTable::parse(text).is_ok();
     let e = match dapf_config::Config::parse(text, file, schemas) {
         Ok(config) => {
@@ -1869,6 +1870,7 @@ fn check_config(
     let shown = e.to_string();
     let lines: Vec<&str> = text.split('\n').collect();
     let fail = |what: &str| Err(format!("{what}: {shown}\n({e:?})"));
+    let gap = |gap: ConfigGap| Ok((Verdict::Rejected, Some((gap, shown.clone()))));
     if e.file != file || !shown.starts_with(file) {
         return fail("the error does not name the file");
     }
@@ -1889,15 +1891,15 @@ fn check_config(
     }
     if e.key.is_empty() {
         if e.reason.contains("expected a map") {
-            return Ok((Verdict::Rejected, Some(ConfigGap::TopLevelValue)));
+            return gap(ConfigGap::TopLevelValue);
         }
         if e.reason.contains("value was too large") {
-            return Ok((Verdict::Rejected, Some(ConfigGap::IntegerTooLarge)));
+            return gap(ConfigGap::IntegerTooLarge);
         }
         return fail("a schema error names no key");
     }
     let Some(line) = e.line else {
-        return Ok((Verdict::Rejected, Some(ConfigGap::AbsentKeyNoLine)));
+        return gap(ConfigGap::AbsentKeyNoLine);
     };
     // The line holds the key (or, for a key written as a table or a dotted key, one of its
     // parts), or lies in the key's multi-line value: the key is on a line above it, below
@@ -1959,9 +1961,9 @@ fn toml_schema() {
         |input| {
             let text = std::str::from_utf8(input).map_err(|e| e.to_string())?;
             let (verdict, gap) = check_config(text, file, schemas)?;
-            if let Some(gap) = gap {
+            if let Some((gap, shown)) = gap {
                 if strict {
-                    return Err(format!("{gap:?} (see ConfigGap in tests/fuzz.rs)"));
+                    return Err(format!("{gap:?} (see ConfigGap in tests/fuzz.rs): {shown}"));
                 }
                 let i = CONFIG_GAPS.iter().position(|&g| g == gap).expect("listed");
                 gaps.borrow_mut()[i] += 1;

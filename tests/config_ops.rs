@@ -491,8 +491,8 @@ fn fastest_share(prefix: &str, limits: &[f64; 6], window: Duration) -> f64 {
     let mut share: f64 = 0.0;
     while begin.elapsed() < window {
         if let Some(js) = joints.poll() {
-            for j in 0..6 {
-                share = share.max(js.velocity[j].abs() / limits[j]);
+            for (v, limit) in js.velocity.iter().zip(limits) {
+                share = share.max(v.abs() / limit);
             }
         }
         std::thread::sleep(Duration::from_millis(1));
@@ -510,8 +510,10 @@ fn commands_from_a_process_the_supervisor_did_not_start_are_refused_and_counted(
         "[supervisor]\nwatch = false\n[camera.operator]\nstart_s = 1000.0\n",
     ));
     it.start();
-    it.wait_for("the driver moving", |s| {
-        Instance::all_healthy(s) && Instance::row(s, "driver")["probe"].as_f64().is_some()
+    it.wait_for("the pipeline healthy", |s| {
+        s["processes"]
+            .as_array()
+            .is_some_and(|rows| rows.len() == 4 && rows.iter().all(|p| p["state"] == "healthy"))
     });
     let limits = DriverConfig::default().velocity_limit_rad_s;
     let own = fastest_share(&it.prefix, &limits, Duration::from_secs(3));

@@ -189,7 +189,6 @@ pub fn start(args: StartArgs) -> Result<ExitCode> {
     if cleaned > 0 {
         println!("removed the stale resources of {cleaned} dead iceoryx2 nodes");
     }
-    let _ = std::fs::remove_file(paths.status_file());
     let nodes = list_nodes(&iox).alive;
     if !nodes.is_empty() {
         let prefix = prefix.clone();
@@ -198,6 +197,7 @@ pub fn start(args: StartArgs) -> Result<ExitCode> {
             DaemonError::PrefixInUse { prefix, nodes }.to_string(),
         ));
     }
+    let _ = std::fs::remove_file(paths.status_file());
     if args.foreground {
         let code = daemon::run(&paths.config_file, &SCHEMAS)?;
         return Ok(ExitCode::from(u8::try_from(code).unwrap_or(1)));
@@ -325,24 +325,28 @@ fn cell(value: Option<String>) -> String {
 }
 
 fn print_table(status: &Status, out: &mut impl Write) -> Result<()> {
+    // loop Hz: main-loop cycles/s (a poll is a cycle); frames/s and frame misses only for
+    // the processes that report frames (camera, segmentation, apf).
     writeln!(
         out,
-        "{:<16} {:<10} {:>8} {:>10} {:>8} {:>9} {:>10} {:>7} {:>8} {:>10}  last error",
+        "{:<16} {:<10} {:>8} {:>10} {:>8} {:>9} {:>10} {:>9} {:>8} {:>12} {:>8} {:>10}  last error",
         "process",
         "state",
         "pid",
         "uptime s",
         "restarts",
-        "rate Hz",
+        "loop Hz",
         "p99 us",
-        "misses",
+        "dl misses",
+        "frames/s",
+        "frame misses",
         "beat ms",
         "probe"
     )?;
     for p in &status.processes {
         writeln!(
             out,
-            "{:<16} {:<10} {:>8} {:>10.1} {:>8} {:>9} {:>10} {:>7} {:>8} {:>10}  {}",
+            "{:<16} {:<10} {:>8} {:>10.1} {:>8} {:>9} {:>10} {:>9} {:>8} {:>12} {:>8} {:>10}  {}",
             p.name,
             serde_json::to_value(p.state)?.as_str().unwrap_or("?"),
             cell(p.pid.map(|v| v.to_string())),
@@ -351,6 +355,8 @@ fn print_table(status: &Status, out: &mut impl Write) -> Result<()> {
             cell(p.rate_hz.map(|v| format!("{v:.1}"))),
             cell(p.p99_cycle_us.map(|v| format!("{v:.1}"))),
             cell(p.deadline_misses.map(|v| v.to_string())),
+            cell(p.frame_rate_hz.map(|v| format!("{v:.1}"))),
+            cell(p.frame_misses.map(|v| v.to_string())),
             cell(p.heartbeat_age_ms.map(|v| format!("{v:.0}"))),
             cell(p.probe.map(|v| format!("{v:.3}"))),
             p.last_error.as_deref().unwrap_or(""),
@@ -399,12 +405,6 @@ pub fn reload(args: ReloadArgs) -> Result<ExitCode> {
     let before = running_status(&paths)?;
     let file = before.supervisor.config.clone();
     if let Err(e) = Config::load(&file, &SCHEMAS) {
-        return Err(fail(
-            2,
-            format!("{e}{reach}\ndapf: reload rejected before anything was sent; the running configuration stays"),
-        ));
-    }
-    kill(Pid::from_raw(pid), Signal::SIGHUP).context("cannot signal the supervisor")?;
         // Which running processes the bad key would have reached.
         let section = e.key.split(['.', '[']).next().unwrap_or_default();
         let readers: Vec<String> = Config::load(&paths.running_config(), &[])
@@ -422,6 +422,12 @@ pub fn reload(args: ReloadArgs) -> Result<ExitCode> {
         } else {
             format!(" (read by {})", readers.join(", "))
         };
+        return Err(fail(
+            2,
+            format!("{e}{reach}\ndapf: reload rejected before anything was sent; the running configuration stays"),
+        ));
+    }
+    kill(Pid::from_raw(pid), Signal::SIGHUP).context("cannot signal the supervisor")?;
     let budget = Duration::from_millis(supervisor.stop_timeout_ms + supervisor.start_timeout_ms)
         * (before.processes.len() as u32 + 1)
         + Duration::from_secs(5);

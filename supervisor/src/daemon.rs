@@ -843,6 +843,10 @@ impl Daemon {
                     p99_cycle_us: h.map(|h| h.cycle_p99_us),
                     max_cycle_us: h.map(|h| h.cycle_max_us),
                     deadline_misses: h.map(|h| h.deadline_misses),
+                    frame_rate_hz: h.filter(|h| h.frames > 0).map(|h| h.frame_rate_hz),
+                    frames: h.filter(|h| h.frames > 0).map(|h| h.frames),
+                    frame_misses: h.filter(|h| h.frames > 0).map(|h| h.frame_misses),
+                    rejected_samples: h.map(|h| h.rejected_samples),
                     heartbeat_age_ms: p
                         .last_beat
                         .filter(|_| port.pid.is_some())

@@ -301,8 +301,19 @@ pub struct ProcessRow {
     pub p99_cycle_us: Option<f64>,
     /// Longest cycle time in its last heartbeat's window, µs.
     pub max_cycle_us: Option<f64>,
-    /// Deadline misses from its last heartbeat.
+    /// Deadline misses from its last heartbeat (a polling stage's polls are none).
     pub deadline_misses: Option<u64>,
+    /// Frames processed per second (produced by the camera, consumed by segmentation and
+    /// the APF) from its last heartbeat; `None` for a process that reports no frames.
+    pub frame_rate_hz: Option<f64>,
+    /// Frames processed since it started; `None` as [`ProcessRow::frame_rate_hz`].
+    pub frames: Option<u64>,
+    /// Frames it never processed because a newer one came first, since it started; `None`
+    /// as [`ProcessRow::frame_rate_hz`].
+    pub frame_misses: Option<u64>,
+    /// Input samples it refused since it started (failed validation, or from a publisher
+    /// it does not trust), from its last heartbeat.
+    pub rejected_samples: Option<u64>,
     /// Age of its last heartbeat, ms.
     pub heartbeat_age_ms: Option<f64>,
     /// The last error: its own, or why the supervisor restarted it.

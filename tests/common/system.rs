@@ -88,7 +88,8 @@ pub fn recorder(prefix: &str, stop: Arc<AtomicBool>) -> JoinHandle<Record> {
         let _ = joints.update_connections();
         let _ = commands.update_connections();
         let mut frames: LatestFrameReader<u16> =
-            LatestFrameReader::new(&node, services::CAMERA_DEPTH, Trust::Any).expect("camera frames");
+            LatestFrameReader::new(&node, services::CAMERA_DEPTH, Trust::Any)
+                .expect("camera frames");
         let mut record = Record::default();
         while !stop.load(Ordering::Relaxed) {
             while let Ok(Some(sample)) = joints.receive() {
@@ -114,6 +115,7 @@ pub fn recorder(prefix: &str, stop: Arc<AtomicBool>) -> JoinHandle<Record> {
 /// A latest-joint-state reader of the instance (with its node).
 pub fn joint_reader(prefix: &str) -> (Node<ipc::Service>, LatestReader<JointState>) {
     let node = node(prefix);
-    let reader = LatestReader::new(&node, services::ROBOT_JOINT_STATE, Trust::Any).expect("joint states");
+    let reader =
+        LatestReader::new(&node, services::ROBOT_JOINT_STATE, Trust::Any).expect("joint states");
     (node, reader)
 }

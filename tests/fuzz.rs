@@ -1824,9 +1824,8 @@ fn default_toml_path() -> PathBuf {
     root().join("config/default.toml")
 }
 
-/// Ways `dapf_config` falls short of naming a key and its line that the fuzzer found and
-/// that are not fixed yet (services/config is not this file's to change). Each is counted
-/// and printed; `DAPF_FUZZ_STRICT=1` makes them failures.
+/// Ways `dapf_config` fell short of naming a key and its line, which this fuzzer found
+/// (all fixed since); each is a failure, named so that a regression says which one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum ConfigGap {
     /// A top-level key whose value is not a table (`x = 1` above the first `[table]`):
@@ -1839,12 +1838,6 @@ enum ConfigGap {
     /// although `line_of_key` promises its longest existing prefix's.
     AbsentKeyNoLine,
 }
-
-const CONFIG_GAPS: [ConfigGap; 3] = [
-    ConfigGap::TopLevelValue,
-    ConfigGap::IntegerTooLarge,
-    ConfigGap::AbsentKeyNoLine,
-];
 
 /// Outcome of one configuration text: accepted, rejected, or rejected with a known gap
 /// (and the error's message).
@@ -1952,8 +1945,6 @@ fn toml_schema() {
         "fuzz toml_schema: config/default.toml parses and plans in {:.2} ms",
         start.elapsed().as_secs_f64() * 1e3 / 20.0
     );
-    let strict = std::env::var("DAPF_FUZZ_STRICT").is_ok_and(|v| v == "1");
-    let gaps = RefCell::new([0_u64; CONFIG_GAPS.len()]);
     fuzz(
         "toml_schema",
         Show::Text,
@@ -1962,24 +1953,10 @@ fn toml_schema() {
             let text = std::str::from_utf8(input).map_err(|e| e.to_string())?;
             let (verdict, gap) = check_config(text, file, schemas)?;
             if let Some((gap, shown)) = gap {
-                if strict {
-                    return Err(format!("{gap:?} (see ConfigGap in tests/fuzz.rs): {shown}"));
-                }
-                let i = CONFIG_GAPS.iter().position(|&g| g == gap).expect("listed");
-                gaps.borrow_mut()[i] += 1;
+                return Err(format!("{gap:?} (see ConfigGap in tests/fuzz.rs): {shown}"));
             }
             Ok(verdict)
         },
-    );
-    let gaps = gaps.into_inner();
-    println!(
-        "fuzz toml_schema: known gaps (rejected, but without key or line): {}",
-        CONFIG_GAPS
-            .iter()
-            .zip(gaps)
-            .map(|(g, n)| format!("{n} {g:?}"))
-            .collect::<Vec<_>>()
-            .join(", ")
     );
 }
 

@@ -229,8 +229,9 @@ impl TaskConfig {
             }
         }
         let s = self.speed_scale;
-        if !(s.is_finite() && s > 0.0 && s <= 1.0) {
-            return Err(out("speed_scale".into(), s, "must lie in (0, 1]"));
+        // Below 1 % the plan's segments take so long that Ruckig cannot compute them.
+        if !(s.is_finite() && (0.01..=1.0).contains(&s)) {
+            return Err(out("speed_scale".into(), s, "must lie in [0.01, 1]"));
         }
         let m = self.reference_margin;
         if !(m.is_finite() && (0.0..=0.5).contains(&m)) {

@@ -186,7 +186,7 @@ fn invalid_keys_are_named() {
     let msg = Task::new(&model, &cfg, &DriverConfig::default())
         .unwrap_err()
         .to_string();
-    assert_eq!(msg, "task.speed_scale = 1.5: must lie in (0, 1]");
+    assert_eq!(msg, "task.speed_scale = 1.5: must lie in [0.01, 1]");
     for (margin, shown) in [(0.6, "0.6"), (-0.1, "-0.1"), (f64::NAN, "NaN")] {
         let cfg = TaskConfig {
             reference_margin: margin,

@@ -263,6 +263,27 @@ impl Config {
     /// stage process, which checks its own sections, may pass none.
     pub fn parse(text: &str, file: &str, schemas: &[SectionSchema]) -> Result<Self, ConfigError> {
         let spanned = DeTable::parse(text).map_err(|e| syntax_error(text, file, &e))?;
+        // A key above the first table belongs to no section.
+        if let Some((key, _)) = spanned
+            .get_ref()
+            .iter()
+            .find(|(_, v)| !matches!(v.get_ref(), DeValue::Table(_)))
+        {
+            return Err(ConfigError {
+                file: file.to_owned(),
+                line: Some(line_at(text, key.span().start)),
+                key: key.get_ref().to_string(),
+                reason: "a key above the first [table] belongs to no section".into(),
+            });
+        }
+        if let Some((key, span)) = too_large_integer(spanned.get_ref(), "") {
+            return Err(ConfigError {
+                file: file.to_owned(),
+                line: Some(line_at(text, span)),
+                key,
+                reason: format!("an integer must lie in [{}, {}]", i64::MIN, i64::MAX),
+            });
+        }
         let config: Config = parse_as(text, file)?;
         config
             .validate(schemas, Path::new(file))
@@ -328,11 +349,16 @@ impl Config {
                     format!("{} is outside [0, 99]", p.rt.priority),
                 ));
             }
-            if p.backoff_initial_ms == 0 || p.backoff_max_ms < p.backoff_initial_ms {
+            if p.backoff_initial_ms == 0 {
+                return Err((key("backoff_initial_ms"), "must be > 0".into()));
+            }
+            if p.backoff_max_ms < p.backoff_initial_ms {
                 return Err((
                     key("backoff_max_ms"),
-                    "backoff_initial_ms must be > 0 and backoff_max_ms >= backoff_initial_ms"
-                        .into(),
+                    format!(
+                        "{} must be >= backoff_initial_ms = {}",
+                        p.backoff_max_ms, p.backoff_initial_ms
+                    ),
                 ));
             }
             for section in &p.sections {
@@ -623,6 +649,29 @@ fn syntax_error(text: &str, file: &str, e: &toml::de::Error) -> ConfigError {
     }
 }
 
+/// The dotted key and offset of the first integer of `table` (below `prefix`) that does not
+/// fit TOML's 64-bit signed integers (serde would report it without a position).
+fn too_large_integer(table: &DeTable<'_>, prefix: &str) -> Option<(String, usize)> {
+    fn walk(value: &Spanned<DeValue<'_>>, path: &str) -> Option<(String, usize)> {
+        match value.get_ref() {
+            DeValue::Integer(i) => i64::from_str_radix(i.as_str(), i.radix())
+                .is_err()
+                .then(|| (path.to_owned(), value.span().start)),
+            DeValue::Table(t) => too_large_integer(t, path),
+            DeValue::Array(items) => items.iter().find_map(|item| walk(item, path)),
+            _ => None,
+        }
+    }
+    table.iter().find_map(|(key, value)| {
+        let path = if prefix.is_empty() {
+            key.get_ref().to_string()
+        } else {
+            format!("{prefix}.{}", key.get_ref())
+        };
+        walk(value, &path)
+    })
+}
+
 /// The dotted key of the innermost key or value that contains `offset`.
 fn key_at(table: &DeTable<'_>, offset: usize, path: &mut Vec<String>) -> bool {
     for (key, value) in table {
@@ -649,8 +698,11 @@ fn line_of_key(text: &str, table: &DeTable<'_>, dotted: &str) -> Option<usize> {
     for part in dotted.split('.') {
         // `position[2]`: the line of `position`.
         let part = part.split('[').next().unwrap_or(part);
-        let (key, value): (&Spanned<_>, &Spanned<DeValue<'_>>) =
-            table.iter().find(|(k, _)| k.get_ref().as_ref() == part)?;
+        let Some((key, value)): Option<(&Spanned<_>, &Spanned<DeValue<'_>>)> =
+            table.iter().find(|(k, _)| k.get_ref().as_ref() == part)
+        else {
+            break;
+        };
         line = Some(line_at(text, key.span().start));
         match value.get_ref() {
             DeValue::Table(inner) => table = inner,
@@ -705,6 +757,32 @@ mod schema_tests {
         );
         // Without schemas (a stage process's own reading) neither is checked.
         assert!(Config::parse(&typo, "c.toml", &[]).is_ok());
+    }
+
+    #[test]
+    fn keys_outside_tables_and_huge_integers_have_their_line() {
+        let e = parse(&format!("rho_m = 0.5\n{PROCS}[apf]\n")).unwrap_err();
+        assert_eq!((e.line, e.key.as_str()), (Some(1), "rho_m"), "{e}");
+        let e = parse(&format!(
+            "{PROCS}[apf.dls]\nmax_damping = 18446744073709551615\n"
+        ))
+        .unwrap_err();
+        assert_eq!(
+            (e.line, e.key.as_str()),
+            (Some(6), "apf.dls.max_damping"),
+            "{e}"
+        );
+        // A key the file does not write: the line of the longest prefix it writes.
+        let e = parse(
+            &format!("{PROCS}[apf]\n")
+                .replace("live = [\"apf.rho_m\"]", "backoff_initial_ms = 10000"),
+        )
+        .unwrap_err();
+        assert_eq!(
+            (e.line, e.key.as_str()),
+            (Some(1), "processes.apf.backoff_max_ms"),
+            "{e}"
+        );
     }
 
     #[test]

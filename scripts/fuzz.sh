@@ -23,7 +23,6 @@ sed -nE 's/^.*fuzz ([a-z_0-9]+): ([0-9]+) inputs, ([0-9]+) accepted, ([0-9]+) re
   while read -r target n a r p f t; do
     printf '%-24s %9s %9s %9s %7s %7s %9s\n' "$target" "$n" "$a" "$r" "$p" "$f" "$t"
   done
-grep -oE 'fuzz [a-z_0-9]+: known gaps.*' "$log" || true
 if [ "$status" -ne 0 ]; then
   tail -n 40 "$log" >&2
   echo "fuzz: FAILED (the failing cases are printed above; inputs are saved in target/tmp/fuzz-failures)" >&2

@@ -20,7 +20,9 @@ mod common;
 
 use common::{config_line, is_zombie, run_with_watchdog, text, Instance, DAPF, WATCHDOG};
 
-/// The configuration every test starts from; `{state}` and `{prefix}` are filled in.
+/// The configuration every test starts from; `{state}` and `{prefix}` are filled in. The
+/// test stages read `[*_stage]` sections: `[camera]` and `[driver]` are the real stages'
+/// sections, checked by their schemas.
 const CONFIG: &str = r#"# supervisor integration test
 [supervisor]
 state_dir = "{state}"
@@ -31,8 +33,9 @@ stop_timeout_ms = 3000
 
 [processes.camera]
 binary = "dapf-teststage"
-sections = ["camera"]
-live = ["camera.gain"]
+args = ["camera_stage"]
+sections = ["camera_stage"]
+live = ["camera_stage.gain"]
 backoff_initial_ms = 10
 
 [processes.apf]
@@ -44,22 +47,23 @@ backoff_initial_ms = 10
 
 [processes.driver]
 binary = "dapf-teststage"
+args = ["driver_stage"]
 depends_on = ["apf"]
-sections = ["driver"]
+sections = ["driver_stage"]
 backoff_initial_ms = 10
 
 [processes.driver.rt]
 priority = 10
 mlock = true
 
-[camera]
+[camera_stage]
 rate_hz = 30.0
 gain = 1.0
 
 [apf_stage]
 rate_hz = 200.0
 
-[driver]
+[driver_stage]
 rate_hz = 500.0
 "#;
 
@@ -278,8 +282,8 @@ fn a_broken_config_is_rejected_with_its_line_and_the_old_one_keeps_running() {
     let before = it.status();
     let good = it.template();
     let broken = good.replacen(
-        "live = [\"camera.gain\"]",
-        "live = [\"camera.gain\"]\nrestart = \"sometimes\"",
+        "live = [\"camera_stage.gain\"]",
+        "live = [\"camera_stage.gain\"]\nrestart = \"sometimes\"",
         1,
     );
     it.write_config(&broken.replace("gain = 1.0", "gain = 9.0"));
@@ -364,23 +368,35 @@ fn the_processes_stop_when_the_supervisor_dies_and_a_new_start_cleans_up() {
     let supervisor = status["supervisor"]["pid"].as_i64().expect("pid") as i32;
     let pids: Vec<i32> = NAMES.iter().map(|n| Instance::pid(&status, n)).collect();
     kill(Pid::from_raw(supervisor), Signal::SIGKILL).expect("kill -9 supervisor");
+    // Start again as soon as the supervisor looks dead (its main thread is a zombie or
+    // gone), as someone restarting it by hand would: its other threads may still hold
+    // its lock, and its stages, which got their parent-death signal, may still be
+    // stopping. `dapf start` waits for both; it never signals the old stages.
     let start = Instant::now();
-    // Wait for the supervisor too, not only its stages: a stage's parent-death signal fires
-    // when the thread that spawned it exits, which can be before the supervisor's last
-    // thread has released the instance lock.
-    while pids
-        .iter()
-        .chain(std::iter::once(&supervisor))
-        .any(|&p| kill(Pid::from_raw(p), None).is_ok() && !is_zombie(p))
-    {
+    while kill(Pid::from_raw(supervisor), None).is_ok() && !is_zombie(supervisor) {
         assert!(
             start.elapsed() < WATCHDOG,
-            "stages outlive their supervisor"
+            "the supervisor survives SIGKILL"
         );
-        std::thread::sleep(Duration::from_millis(10));
+        std::thread::sleep(Duration::from_millis(1));
     }
-    // The dead supervisor's node is stale; `dapf start` removes it and starts afresh.
-    it.start();
+    let stages_left = pids.iter().filter(|&&p| !is_zombie(p)).count();
+    let restart = Instant::now();
+    let output = it.start();
+    println!(
+        "restart with {stages_left} old stages still running: {} ms; {}",
+        restart.elapsed().as_millis(),
+        text(&output.stdout).lines().next().unwrap_or_default()
+    );
+    // The old stages stopped by themselves, before the new system started.
+    for &pid in &pids {
+        assert!(
+            kill(Pid::from_raw(pid), None).is_err() || is_zombie(pid),
+            "old stage {pid} runs alongside the new system"
+        );
+    }
+    let status = it.status();
+    assert!(Instance::all_healthy(&status), "{status:#}");
     let config = iceoryx2_config(&it.prefix).expect("iceoryx2 config");
     let census = list_nodes(&config);
     assert_eq!(census.dead, 0, "{census:?}");

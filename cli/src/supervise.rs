@@ -185,6 +185,7 @@ pub fn start(args: StartArgs) -> Result<ExitCode> {
     }
     let prefix = &config.supervisor.iceoryx2_prefix;
     let iox = iceoryx2_config(prefix)?;
+    wait_for_orphans(&config, &paths, &iox);
     let cleaned = cleanup_dead_nodes(&iox);
     if cleaned > 0 {
         println!("removed the stale resources of {cleaned} dead iceoryx2 nodes");
@@ -266,6 +267,43 @@ pub fn start(args: StartArgs) -> Result<ExitCode> {
             ));
         }
         std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// After a supervisor that did not exit cleanly (it left its pid file; it removes it when
+/// it exits), waits, at most `stop_timeout_ms` and 1 s, until its processes (those its last
+/// status names) and the prefix's iceoryx2 nodes are gone: they got their parent-death
+/// signal when it died and may still be stopping. Never signals them (their pids may be
+/// reused); what is left is refused as a prefix in use.
+fn wait_for_orphans(config: &Config, paths: &Paths, iox: &iceoryx2::config::Config) {
+    if !paths.pid_file().exists() {
+        return;
+    }
+    let pids: Vec<i32> = Status::read(paths)
+        .map(|s| s.processes.iter().filter_map(|p| p.pid).collect())
+        .unwrap_or_default();
+    let budget = Duration::from_millis(config.supervisor.stop_timeout_ms) + Duration::from_secs(1);
+    let begin = Instant::now();
+    loop {
+        cleanup_dead_nodes(iox);
+        let running: Vec<i32> = pids
+            .iter()
+            .copied()
+            .filter(|&p| state::is_running(p))
+            .collect();
+        if running.is_empty() && list_nodes(iox).alive.is_empty() {
+            break;
+        }
+        if begin.elapsed() > budget {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    if begin.elapsed() > Duration::from_millis(10) {
+        println!(
+            "the processes of the last supervisor, which did not exit cleanly, stopped after {} ms",
+            begin.elapsed().as_millis()
+        );
     }
 }
 

@@ -276,13 +276,15 @@ pub fn run(config_file: &Path, schemas: &'static [SectionSchema]) -> Result<i32,
     let config = Config::load(config_file, schemas)?;
     let paths = Paths::new(config_file, &config.supervisor)?;
     paths.create_dirs()?;
-    let Some(_lock) = paths.try_lock()? else {
+    let Some(_lock) = paths.lock()? else {
         eprintln!(
             "dapf: a supervisor is already running for {}",
             paths.state_dir.display()
         );
         return Ok(EXIT_ALREADY_RUNNING);
     };
+    // The pid right after the lock: until it is written, `dapf status` waits for it.
+    let pid_file = PidFile::write(paths.pid_file())?;
     // One system per set of services: a second one would command the same robot.
     let prefix = &config.supervisor.iceoryx2_prefix;
     let iox = iceoryx2_config(prefix)?;
@@ -294,13 +296,6 @@ pub fn run(config_file: &Path, schemas: &'static [SectionSchema]) -> Result<i32,
             nodes,
         });
     }
-    let pid_file = paths.pid_file();
-    fs::write(&pid_file, format!("{}\n", std::process::id())).map_err(|source| {
-        DaemonError::WritePid {
-            path: pid_file,
-            source,
-        }
-    })?;
     let _log = dapf_runtime::init_logging(
         "supervisor",
         Some(&paths.log_dir),
@@ -322,9 +317,28 @@ pub fn run(config_file: &Path, schemas: &'static [SectionSchema]) -> Result<i32,
             1
         }
     };
-    let _ = fs::remove_file(paths.pid_file());
+    drop(pid_file);
     tracing::info!("supervisor exits with {code}");
     Ok(code)
+}
+
+/// The pid file of the daemon that holds the lock; removed when dropped (before the lock
+/// is released), so one that is left names a supervisor that did not exit cleanly.
+struct PidFile(PathBuf);
+
+impl PidFile {
+    fn write(path: PathBuf) -> Result<Self, DaemonError> {
+        match fs::write(&path, format!("{}\n", std::process::id())) {
+            Ok(()) => Ok(Self(path)),
+            Err(source) => Err(DaemonError::WritePid { path, source }),
+        }
+    }
+}
+
+impl Drop for PidFile {
+    fn drop(&mut self) {
+        let _ = fs::remove_file(&self.0);
+    }
 }
 
 impl Daemon {

@@ -3,11 +3,19 @@
 use std::fs::{self, File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 use dapf_config::{Config, SupervisorSection};
 use nix::errno::Errno;
-use nix::fcntl::{Flock, FlockArg};
+use nix::fcntl::{fcntl, FcntlArg};
+use nix::libc;
 use serde::{Deserialize, Serialize};
+
+/// How long [`Paths::running_daemon`] waits for a lock that no running supervisor holds
+/// to be released: a killed supervisor's last threads close its files within tens of ms
+/// (up to ~150 ms seen on a loaded machine); a starting one writes its pid right after
+/// it takes the lock.
+pub const LOCK_SETTLE: Duration = Duration::from_secs(5);
 
 /// A failure on the state directory or one of its files; each names the path.
 #[non_exhaustive]
@@ -50,13 +58,33 @@ pub enum StateError {
         /// The reason.
         source: std::io::Error,
     },
-    /// `flock` failed for another reason than another holder.
+    /// Locking (or asking who holds the lock) failed for another reason than another
+    /// holder.
     #[error("{}: cannot lock", path.display())]
     Lock {
         /// The lock file.
         path: PathBuf,
         /// The reason.
         source: Errno,
+    },
+    /// The lock stayed held (for [`LOCK_SETTLE`]) while the pid file named no running
+    /// supervisor.
+    #[error(
+        "{}: held for {} ms, but {} names no running supervisor ({})",
+        path.display(),
+        waited.as_millis(),
+        pid_file.display(),
+        match pid { Some(pid) => format!("pid {pid} is not running"), None => "no pid".into() }
+    )]
+    HeldByNoSupervisor {
+        /// The lock file.
+        path: PathBuf,
+        /// The pid file.
+        pid_file: PathBuf,
+        /// The pid it names, if any.
+        pid: Option<i32>,
+        /// How long it was waited for.
+        waited: Duration,
     },
     /// The temporary file of an atomic write could not be created.
     #[error("{}: cannot create", path.display())]
@@ -181,8 +209,14 @@ impl Paths {
         Ok(())
     }
 
-    /// Takes the daemon lock; `Ok(None)` when another daemon holds it.
-    pub fn try_lock(&self) -> Result<Option<Flock<File>>, StateError> {
+    /// Takes the daemon lock; `Ok(None)` when another holds it.
+    ///
+    /// The lock is an open file description lock (`F_OFD_SETLK`) on the lock file, opened
+    /// close-on-exec (as [`OpenOptions`] does): the processes the daemon spawns do not
+    /// inherit it, and the kernel releases it when the daemon's last thread has exited.
+    /// It is not an `flock`, so that [`Paths::running_daemon`] can ask whether it is held
+    /// (`F_OFD_GETLK`) without taking it.
+    pub fn try_lock(&self) -> Result<Option<InstanceLock>, StateError> {
         let path = self.lock_file();
         let file = match OpenOptions::new()
             .create(true)
@@ -193,27 +227,107 @@ impl Paths {
             Ok(file) => file,
             Err(source) => return Err(StateError::OpenLock { path, source }),
         };
-        match Flock::lock(file, FlockArg::LockExclusiveNonblock) {
-            Ok(lock) => Ok(Some(lock)),
-            Err((_, Errno::EWOULDBLOCK)) => Ok(None),
-            Err((_, source)) => Err(StateError::Lock { path, source }),
+        match fcntl(&file, FcntlArg::F_OFD_SETLK(&whole_file(libc::F_WRLCK))) {
+            Ok(_) => Ok(Some(InstanceLock { _file: file })),
+            Err(Errno::EAGAIN | Errno::EACCES) => Ok(None),
+            Err(source) => Err(StateError::Lock { path, source }),
         }
     }
 
-    /// The pid of the running daemon, or `None` when none holds the lock.
-    pub fn running_daemon(&self) -> Result<Option<i32>, StateError> {
-        if !self.lock_file().exists() {
-            return Ok(None);
+    /// Takes the daemon lock like [`Paths::try_lock`], but first lets a supervisor that is
+    /// exiting release it (see [`Paths::running_daemon`]); `Ok(None)` when a running one
+    /// holds it.
+    pub fn lock(&self) -> Result<Option<InstanceLock>, StateError> {
+        if let Some(lock) = self.try_lock()? {
+            return Ok(Some(lock));
         }
-        if self.try_lock()?.is_some() {
-            return Ok(None);
+        match self.running_daemon()? {
+            Some(_) => Ok(None),
+            None => self.try_lock(),
         }
-        let pid = fs::read_to_string(self.pid_file())
+    }
+
+    /// Whether some process holds the daemon lock. Only asks: a `dapf status` that looks
+    /// while a daemon starts never makes it believe that another one runs.
+    pub fn is_locked(&self) -> Result<bool, StateError> {
+        let path = self.lock_file();
+        let file = match File::open(&path) {
+            Ok(file) => file,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(false),
+            Err(source) => return Err(StateError::OpenLock { path, source }),
+        };
+        let mut query = whole_file(libc::F_WRLCK);
+        match fcntl(&file, FcntlArg::F_OFD_GETLK(&mut query)) {
+            Ok(_) => Ok(i32::from(query.l_type) != libc::F_UNLCK),
+            Err(source) => Err(StateError::Lock { path, source }),
+        }
+    }
+
+    /// The pid the pid file names, if it names one.
+    fn pid(&self) -> Option<i32> {
+        fs::read_to_string(self.pid_file())
             .ok()
             .and_then(|s| s.trim().parse().ok())
-            .unwrap_or(0);
-        Ok(Some(pid))
+            .filter(|&pid| pid > 0)
     }
+
+    /// The pid of the running daemon, or `None` when none holds the lock.
+    ///
+    /// The lock can be held by no running supervisor for a moment: one that was killed
+    /// holds it until its last thread has exited, and its main thread is a zombie already
+    /// while another one (the log writer, the file watcher) is still in the kernel closing
+    /// its files; one that has just taken it has not yet written its pid. This waits, at
+    /// most [`LOCK_SETTLE`], until the lock is released or its holder's pid is written.
+    pub fn running_daemon(&self) -> Result<Option<i32>, StateError> {
+        self.running_daemon_within(LOCK_SETTLE)
+    }
+
+    fn running_daemon_within(&self, settle: Duration) -> Result<Option<i32>, StateError> {
+        let begin = Instant::now();
+        loop {
+            if !self.is_locked()? {
+                return Ok(None);
+            }
+            let pid = self.pid();
+            if let Some(pid) = pid.filter(|&pid| is_running(pid)) {
+                return Ok(Some(pid));
+            }
+            if begin.elapsed() >= settle {
+                return Err(StateError::HeldByNoSupervisor {
+                    path: self.lock_file(),
+                    pid_file: self.pid_file(),
+                    pid,
+                    waited: begin.elapsed(),
+                });
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+}
+
+/// The daemon lock, held until dropped.
+#[derive(Debug)]
+pub struct InstanceLock {
+    _file: File,
+}
+
+/// An `F_OFD_*` lock request of `kind` over the whole file.
+fn whole_file(kind: i32) -> libc::flock {
+    // SAFETY: `flock` is a plain C struct of integers; all zeroes is a valid value.
+    let mut lock: libc::flock = unsafe { std::mem::zeroed() };
+    lock.l_type = kind as libc::c_short;
+    lock.l_whence = libc::SEEK_SET as libc::c_short;
+    // l_start = 0 and l_len = 0: the whole file. l_pid must be 0 for the OFD commands.
+    lock
+}
+
+/// Whether `pid` is a process that runs: it exists and is not a zombie (a process whose
+/// main thread is a zombie is exiting, whatever its other threads still do).
+pub fn is_running(pid: i32) -> bool {
+    fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|stat| {
+        let state = stat.rsplit(')').next().unwrap_or("").trim_start();
+        !(state.starts_with('Z') || state.starts_with('X') || state.is_empty())
+    })
 }
 
 /// The `[supervisor]` section of `config_file` even when the rest of the file is invalid
@@ -396,6 +510,129 @@ mod tests {
         let e = Status::read(&paths).unwrap_err();
         assert_eq!(e.to_string(), format!("{}: cannot read", target.display()));
         assert_eq!(paths.running_daemon().ok(), Some(None));
+    }
+
+    fn lock_paths(tag: &str) -> Paths {
+        let dir = std::env::temp_dir().join(format!("dapf-state-{}-{tag}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let paths = Paths {
+            config_file: dir.join("dapf.toml"),
+            state_dir: dir.clone(),
+            log_dir: dir.join("log"),
+        };
+        paths.create_dirs().unwrap();
+        paths
+    }
+
+    #[test]
+    fn the_lock_is_exclusive_and_asking_about_it_does_not_take_it() {
+        let paths = lock_paths("lock");
+        assert!(!paths.is_locked().unwrap(), "no lock file yet");
+        // `dapf status` asking while a daemon takes the lock: the daemon always gets it.
+        let asker = {
+            let paths = paths.clone();
+            std::thread::spawn(move || {
+                for _ in 0..5000 {
+                    let _ = paths.running_daemon_within(Duration::ZERO);
+                }
+            })
+        };
+        while !asker.is_finished() {
+            assert!(paths.try_lock().unwrap().is_some(), "a probe took the lock");
+        }
+        asker.join().unwrap();
+
+        let lock = paths.try_lock().unwrap().expect("free");
+        assert!(paths.try_lock().unwrap().is_none(), "exclusive");
+        assert!(paths.is_locked().unwrap());
+        fs::write(paths.pid_file(), format!("{}\n", std::process::id())).unwrap();
+        assert_eq!(
+            paths.running_daemon().unwrap(),
+            Some(std::process::id() as i32)
+        );
+        drop(lock);
+        assert!(!paths.is_locked().unwrap());
+        assert_eq!(paths.running_daemon().unwrap(), None);
+        fs::remove_dir_all(&paths.state_dir).unwrap();
+    }
+
+    #[test]
+    fn a_spawned_process_does_not_hold_the_lock() {
+        let paths = lock_paths("inherit");
+        let lock = paths.lock().unwrap().expect("free");
+        let child = crate::spawn::spawn(&crate::spawn::SpawnSpec {
+            program: "/bin/sleep".into(),
+            args: vec!["30".into()],
+            env: Vec::new(),
+            output: paths.log_dir.join("sleep.log"),
+        })
+        .unwrap();
+        drop(lock);
+        let held = paths.is_locked().unwrap();
+        nix::sys::signal::kill(child, nix::sys::signal::Signal::SIGKILL).unwrap();
+        nix::sys::wait::waitpid(child, None).unwrap();
+        assert!(!held, "the child keeps the supervisor's lock");
+        fs::remove_dir_all(&paths.state_dir).unwrap();
+    }
+
+    #[test]
+    fn a_lock_that_no_running_supervisor_holds_is_waited_for() {
+        let paths = lock_paths("settle");
+        // A pid that ran and is gone (reaped).
+        let mut child = std::process::Command::new("/bin/true").spawn().unwrap();
+        let dead = child.id() as i32;
+        child.wait().unwrap();
+        assert!(!is_running(dead));
+        assert!(is_running(std::process::id() as i32));
+
+        // A killed supervisor: its pid is gone, its lock is released a moment later.
+        fs::write(paths.pid_file(), format!("{dead}\n")).unwrap();
+        let lock = paths.try_lock().unwrap().expect("free");
+        let release = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(100));
+            drop(lock);
+        });
+        assert_eq!(paths.running_daemon().unwrap(), None);
+        release.join().unwrap();
+        assert!(paths.lock().unwrap().is_some(), "free once released");
+
+        // A starting supervisor: it holds the lock, its pid comes a moment later.
+        let lock = paths.try_lock().unwrap().expect("free");
+        let _ = fs::remove_file(paths.pid_file());
+        let write = {
+            let pid_file = paths.pid_file();
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_millis(100));
+                fs::write(pid_file, format!("{}\n", std::process::id())).unwrap();
+            })
+        };
+        assert_eq!(
+            paths.running_daemon().unwrap(),
+            Some(std::process::id() as i32)
+        );
+        write.join().unwrap();
+        assert!(paths.lock().unwrap().is_none(), "a running one holds it");
+
+        // Held on and on, and the pid names no running supervisor: an error naming both.
+        fs::write(paths.pid_file(), format!("{dead}\n")).unwrap();
+        let e = paths
+            .running_daemon_within(Duration::from_millis(50))
+            .unwrap_err();
+        let StateError::HeldByNoSupervisor { waited, .. } = &e else {
+            panic!("{e:?}");
+        };
+        assert!(*waited >= Duration::from_millis(50), "{waited:?}");
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "{}: held for {} ms, but {} names no running supervisor (pid {dead} is not running)",
+                paths.lock_file().display(),
+                waited.as_millis(),
+                paths.pid_file().display()
+            )
+        );
+        drop(lock);
+        fs::remove_dir_all(&paths.state_dir).unwrap();
     }
 
     #[test]

@@ -77,7 +77,8 @@ struct Scene {
 
 impl Scene {
     fn load(it: &Instance) -> Self {
-        let config = dapf_config::Config::load(&it.config, &dapf_scenario::SCHEMAS).expect("test config");
+        let config =
+            dapf_config::Config::load(&it.config, &dapf_scenario::SCHEMAS).expect("test config");
         let section =
             |name: &str| toml::Value::Table(config.sections.get(name).cloned().unwrap_or_default());
         Self {

@@ -48,7 +48,8 @@ struct Freeze {
 fn a_frozen_camera_slows_the_arm_and_it_resumes_at_the_planned_speed() {
     let it = Instance::new("resume");
     it.write_config(&default_config_with(&it, SCENE));
-    let config = dapf_config::Config::load(&it.config, &dapf_scenario::SCHEMAS).expect("test config");
+    let config =
+        dapf_config::Config::load(&it.config, &dapf_scenario::SCHEMAS).expect("test config");
     let section =
         |name: &str| toml::Value::Table(config.sections.get(name).cloned().unwrap_or_default());
     let driver: DriverConfig = section("driver").try_into().expect("[driver]");

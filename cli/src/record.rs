@@ -59,8 +59,10 @@ pub fn run(args: CameraArgs) -> Result<ExitCode> {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(|e| anyhow::anyhow!("iceoryx2 node: {e:?}"))?;
-    let mut depth: LatestFrameReader<u16> = LatestFrameReader::new(&node, services::CAMERA_DEPTH, Trust::Any)?;
-    let mut color: LatestFrameReader<u8> = LatestFrameReader::new(&node, services::CAMERA_COLOR, Trust::Any)?;
+    let mut depth: LatestFrameReader<u16> =
+        LatestFrameReader::new(&node, services::CAMERA_DEPTH, Trust::Any)?;
+    let mut color: LatestFrameReader<u8> =
+        LatestFrameReader::new(&node, services::CAMERA_COLOR, Trust::Any)?;
     std::fs::create_dir_all(&args.out).with_context(|| args.out.display().to_string())?;
     let timeout = Duration::from_secs_f64(args.timeout_s);
     let mut written = 0;

@@ -81,10 +81,10 @@ pub use iox::{
 };
 pub use logging::{init_logging, LogGuard, LOG_SUFFIX};
 pub use reader::{LatestFrameReader, LatestReader, ReaderCreateError};
-pub use trust::Trust;
 pub use rt::{apply_rt, RtReport, RtRequest};
 pub use signals::{install_signal_handlers, request_shutdown, shutdown_requested, take_hangup};
 pub use stats::{CycleReport, CycleStats, FrameReport, FrameStats};
+pub use trust::Trust;
 
 /// Heartbeat period, ns (10 Hz).
 pub const HEARTBEAT_PERIOD_NS: u64 = 100_000_000;
@@ -529,7 +529,11 @@ impl Runtime {
         &self,
         service: &str,
     ) -> Result<LatestFrameReader<P>, RuntimeInitError> {
-        Ok(LatestFrameReader::new(&self.node, service, Trust::Siblings)?)
+        Ok(LatestFrameReader::new(
+            &self.node,
+            service,
+            Trust::Siblings,
+        )?)
     }
 
     /// The heartbeat as it will be sent next.

@@ -57,8 +57,9 @@ fn observe(prefix: String, report: mpsc::Sender<Result<Health, String>>) {
             .config(&config)
             .create::<ipc::Service>()
             .map_err(|e| format!("{e:?}"))?;
-        let mut health = LatestReader::<Health>::new(&node, &services::health_service("poller"), Trust::Any)
-            .map_err(|e| e.to_string())?;
+        let mut health =
+            LatestReader::<Health>::new(&node, &services::health_service("poller"), Trust::Any)
+                .map_err(|e| e.to_string())?;
         let start = Instant::now();
         while start.elapsed() < WATCHDOG {
             if let Some(h) = health.poll() {

@@ -13,7 +13,7 @@ use dapf_ipc_types::services::{self, create_publisher, open_live_config_service}
 use dapf_ipc_types::{warnings, Health, LiveConfig, ProcessState, SampleHeader};
 use dapf_runtime::{
     iceoryx2_config, list_nodes, monotonic_ns, remove_instance_segment, request_shutdown, Cycle,
-    LatestReader, Runtime, Trust, RuntimeOptions, Stage, StageError, StopProgress,
+    LatestReader, Runtime, RuntimeOptions, Stage, StageError, StopProgress, Trust,
 };
 use dapf_testkit::IsolatedIox;
 use iceoryx2::prelude::*;
@@ -83,8 +83,9 @@ fn observe(prefix: String, report: mpsc::Sender<Result<Vec<Health>, String>>) {
             .config(&config)
             .create::<ipc::Service>()
             .map_err(|e| format!("{e:?}"))?;
-        let mut health = LatestReader::<Health>::new(&node, &services::health_service("gain"), Trust::Any)
-            .map_err(|e| e.to_string())?;
+        let mut health =
+            LatestReader::<Health>::new(&node, &services::health_service("gain"), Trust::Any)
+                .map_err(|e| e.to_string())?;
         let live =
             open_live_config_service(&node, services::CONFIG_LIVE).map_err(|e| e.to_string())?;
         let publisher = create_publisher(&live).map_err(|e| e.to_string())?;

@@ -41,6 +41,9 @@ pub struct DriverProcess<B: HardwareBackend> {
     rejected: u64,
     /// The backend status last logged.
     logged: BackendStatus,
+    /// Once the backend is deactivated after a fault: the fault, as every later cycle
+    /// reports it (formatted once).
+    deactivated: Option<String>,
 }
 
 impl<B: HardwareBackend> DriverProcess<B> {
@@ -83,8 +86,8 @@ impl<B: HardwareBackend> DriverProcess<B> {
     /// The second half: the latest `apf/command`, the core, the robot written.
     ///
     /// # Errors
-    /// The backend's fatal error; once the backend was deactivated after a fault, that
-    /// fault in every cycle.
+    /// The backend's fatal error. Once the backend was deactivated after a fault, every
+    /// cycle reports that fault ([`Cycle::report_fault`]: unhealthy, no allocation).
     pub fn control(&mut self, cycle: &mut Cycle<'_>) -> Result<(), StageError> {
         let now = cycle.now_ns;
         self.commands.poll();
@@ -97,7 +100,10 @@ impl<B: HardwareBackend> DriverProcess<B> {
         }
         cycle.set_probe(self.cycle.output().loop_index as f64);
         if self.cycle.backend_health().status == BackendStatus::Deactivated {
-            return Err(self.deactivated_error());
+            let message = self.deactivated.get_or_insert_with(|| {
+                deactivated_message(self.cycle.backend_health().fault.as_ref())
+            });
+            cycle.report_fault(message);
         }
         Ok(())
     }
@@ -123,19 +129,6 @@ impl<B: HardwareBackend> DriverProcess<B> {
             request_shutdown();
         }
         format!("driver backend failed: {e}").into()
-    }
-
-    /// The error of every cycle after the deactivation (allocates; nothing is controlled
-    /// any more).
-    fn deactivated_error(&self) -> StageError {
-        match &self.cycle.backend_health().fault {
-            Some(fault) => format!(
-                "driver backend deactivated after a fault ({fault}); commanding nothing until \
-                 restarted"
-            )
-            .into(),
-            None => "driver backend deactivated; commanding nothing until restarted".into(),
-        }
     }
 
     /// Logs a change of the backend's status (at most a few lines per fault).
@@ -215,6 +208,17 @@ impl<B: HardwareBackend> Stage for DriverProcess<B> {
     }
 }
 
+/// What a deactivated driver reports in every cycle.
+fn deactivated_message(fault: Option<&impl std::fmt::Display>) -> String {
+    match fault {
+        Some(fault) => format!(
+            "driver backend deactivated after a fault ({fault}); commanding nothing until \
+             restarted"
+        ),
+        None => "driver backend deactivated; commanding nothing until restarted".into(),
+    }
+}
+
 impl DriverProcess<SimBackend> {
     /// The shell of `runtime`'s configuration (`[driver]`, `[task]`, `[robot]`) on the `sim`
     /// backend, its ports open.
@@ -233,6 +237,7 @@ impl DriverProcess<SimBackend> {
             joints: runtime.publisher(services::ROBOT_JOINT_STATE)?,
             rejected: 0,
             logged: BackendStatus::Active,
+            deactivated: None,
         })
     }
 }

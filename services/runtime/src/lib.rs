@@ -256,6 +256,8 @@ pub struct Cycle<'a> {
     frames: &'a mut FrameStats,
     /// Whether this cycle processed a new frame.
     framed: bool,
+    /// Whether the stage reported a standing fault ([`Cycle::report_fault`]).
+    fault: bool,
 }
 
 impl Cycle<'_> {
@@ -281,6 +283,14 @@ impl Cycle<'_> {
     /// with [`Deadline::PerFrame`] this makes the cycle a frame cycle rather than a poll.
     pub fn frame_processed(&mut self, seq: u64) {
         self.framed |= self.frames.record(seq);
+    }
+
+    /// Reports a standing fault without failing the cycle (which would format an error
+    /// every cycle): the process is unhealthy with `message` as its last error, copied into
+    /// the heartbeat without allocating, until a cycle reports none.
+    pub fn report_fault(&mut self, message: &str) {
+        self.fault = true;
+        self.health.set_last_error(message);
     }
 
     /// Whether [`Cycle::frame_processed`] recorded a new frame in this cycle.
@@ -611,6 +621,7 @@ impl Runtime {
             health: &mut self.health,
             frames: &mut self.frames,
             framed: false,
+            fault: false,
         };
         f(&mut cycle)
     }
@@ -646,13 +657,25 @@ impl Runtime {
                 health: &mut self.health,
                 frames: &mut self.frames,
                 framed: false,
+                fault: false,
             };
             cycle.count_rejected(&mut self.live_rejected, live_rejected);
             let result = stage.step(&mut cycle);
-            let framed = cycle.framed;
+            let (framed, fault) = (cycle.framed, cycle.fault);
             index += 1;
             let mut changed = false;
             match result {
+                Ok(()) if fault => {
+                    if self.health.state != u32::from(ProcessState::Unhealthy) {
+                        tracing::warn!(
+                            "{} unhealthy: {}",
+                            self.name,
+                            self.health.last_error().unwrap_or_default()
+                        );
+                        self.set_state(ProcessState::Unhealthy);
+                        changed = true;
+                    }
+                }
                 Ok(()) => {
                     if self.health.state != u32::from(ProcessState::Healthy) {
                         tracing::info!("{} healthy", self.name);
@@ -690,6 +713,7 @@ impl Runtime {
                 health: &mut self.health,
                 frames: &mut self.frames,
                 framed: false,
+                fault: false,
             };
             index += 1;
             let now_ns = cycle.now_ns;

@@ -3,7 +3,8 @@
 #
 # Runs config/default.toml (camera, segmentation, apf, driver) under its supervisor for
 # SECONDS, kills one random stage with SIGKILL every minute and reloads the configuration
-# every 30 s (alternating the live key driver.speed_scale), then reports: RSS and open file
+# every 30 s (alternating the live key driver.speed_scale), then reports: RSS (growth inside
+# each instance, the check; start against end, information) and open file
 # descriptors per process at the start and at the end, kills, restarts, reloads, deadline
 # misses, and what the instance leaves behind after `dapf stop` (files of its iceoryx2
 # prefix in /dev/shm and /tmp/iceoryx2, iceoryx2 nodes, processes). The report (Markdown)
@@ -220,11 +221,43 @@ def report(work, out_path):
         growth = kb - ka if ka is not None and kb is not None else None
         return a, b, ka, kb, growth
 
+    # Within each instance (pid): from its first sample at least settle_s after it was
+    # first seen (a new instance maps its shared memory in the first seconds) to its last
+    # sample. A leak grows inside one instance; across instances the figures differ by
+    # what each instance's pages touched, which is reported beside it as information.
+    settle_ms = int(meta["settle_s"]) * 1000
+    # The check is on RssAnon (the process's private memory: heap, stacks), where a leak
+    # grows; RssShmem (iceoryx2's preallocated segments, counted as the process touches
+    # their pages: a publisher's sample pool fills in as its slots are first used) is
+    # bounded by the segments' size and reported beside it.
+    series = {}
+    for t, name, pid, rss, anon, shmem in read_tsv(os.path.join(work, "rss_series.tsv")):
+        series.setdefault(name, {}).setdefault(pid, []).append((int(t), int(rss), int(anon), int(shmem)))
+    def instance_growth(name, col):
+        """(largest growth kB of column col (1 VmRSS, 2 RssAnon, 3 RssShmem), its pid,
+        seconds measured, instances measured)"""
+        best = None
+        measured = 0
+        for pid, samples in series.get(name, {}).items():
+            t0 = samples[0][0]
+            settled = [s for s in samples if s[0] >= t0 + settle_ms] if t0 > 0 else samples
+            if len(settled) < 2:
+                continue
+            measured += 1
+            g = settled[-1][col] - settled[0][col]
+            span = (settled[-1][0] - settled[0][0]) // 1000
+            if best is None or g > best[0]:
+                best = (g, pid, span)
+        return (best + (measured,)) if best else None
+
     frames_reported = any(counted(m, "frame_misses", n) is not None for n in names)
     proc_rows, growths = [], {}
     for name in ["supervisor"] + names:
         a, b, ka, kb, growth = rss_cells(name)
-        growths[name] = growth
+        inst = instance_growth(name, 2)
+        inst_shm = instance_growth(name, 3)
+        inst_rss = instance_growth(name, 1)
+        growths[name] = inst[0] if inst else None
         if name == "supervisor":
             kills_c, restarts_c, misses, frame_misses = "-", "-", "-", "-"
             st = "running" if end else "gone"
@@ -238,8 +271,11 @@ def report(work, out_path):
             unhealthy = m["unhealthy"].get(name, 0)
         pid_cell = "%s → %s" % (a[1] if a else "-", b[1] if b else "-")
         fds = "%s → %s" % (a[3] if a else "-", b[3] if b else "-")
+        inst_cell = ("%+d (pid %s, %d s; %d instances)" % inst) if inst else "-"
         row = [name, pid_cell, ka if ka is not None else "-", kb if kb is not None else "-",
-               "%+d" % growth if growth is not None else "-", fds, kills_c, restarts_c, misses]
+               "%+d" % growth if growth is not None else "-", inst_cell,
+               "%+d" % inst_shm[0] if inst_shm else "-", "%+d" % inst_rss[0] if inst_rss else "-",
+               fds, kills_c, restarts_c, misses]
         if frames_reported:
             row.append(frame_misses)
         proc_rows.append(row + [unhealthy, st])
@@ -257,7 +293,7 @@ def report(work, out_path):
     running_ok = end is not None and meta.get("aborted", "") == "" and all(
         end_rows.get(n, {}).get("state") == "healthy" and end_rows.get(n, {}).get("pid") for n in names)
     checks = [
-        ("RSS growth ≤ %d kB for every process" % limit, rss_ok,
+        ("private RSS (RssAnon) growth within an instance ≤ %d kB for every process" % limit, rss_ok,
          "largest: %s %+d kB" % (worst[1], worst[0]) if worst[0] is not None else "RSS missing"),
         ("0 leaked /dev/shm files", not shm_leaked, "%d left" % len(shm_leaked)),
         ("restarts == kills (each process)", restarts_ok,
@@ -291,11 +327,18 @@ def report(work, out_path):
     o.append("## Processes")
     o.append("")
     o.append("RSS (VmRSS) at the start (after settling) and at the end (before `dapf stop`); a killed "
-             "process is measured on its current instance. Misses: during the soak / since each "
+             "process is measured on its current instance, so start → end compares two instances "
+             "(information). The check is the largest growth of private memory (RssAnon: heap, stacks) "
+             "inside one instance (pid): from its first sample %s s after it appeared to its last sample, "
+             "with how long that was measured and over how many instances. Beside it, the largest growth of the shared memory "
+             "an instance touched (RssShmem: iceoryx2's preallocated segments, whose pages count once "
+             "first used, bounded by their size) and VmRSS (both together) over the same interval. Misses:" % meta["settle_s"] + " during the soak / since each "
              "instance started, summed over its instances. Unhealthy: polls that found it not healthy "
              "(outside the recovery after a kill).")
     o.append("")
-    headers = ["process", "pid start → end", "RSS start kB", "RSS end kB", "growth kB", "fds start → end",
+    headers = ["process", "pid start → end", "RSS start kB", "RSS end kB", "start → end kB",
+               "largest RssAnon growth in one instance kB", "largest RssShmem growth kB",
+               "largest VmRSS growth kB", "fds start → end",
                "kills", "restarts", "deadline misses"]
     if frames_reported:
         headers.append("frame misses")
@@ -392,6 +435,16 @@ sample() {  # sample STATUS OUT: name pid VmRSS_kB fds, supervisor first
   done < <(py pids "$1")
 }
 
+sample_series() {  # sample_series STATUS ELAPSED_MS: appends "ms name pid VmRSS RssAnon RssShmem" (kB)
+  local name pid mem
+  while read -r name pid; do
+    [[ $pid != - && -r /proc/$pid/status ]] || continue
+    mem=$(awk '/^VmRSS:/ { r = $2 } /^RssAnon:/ { a = $2 } /^RssShmem:/ { s = $2 }
+               END { if (r != "") print r "\t" a "\t" s }' "/proc/$pid/status" 2>/dev/null || true)
+    [[ -n $mem ]] && printf '%s\t%s\t%s\t%s\n' "$2" "$name" "$pid" "$mem" >> "$work/rss_series.tsv"
+  done < <(py pids "$1")
+}
+
 wait_ready() {  # wait_ready SECONDS: until every process is healthy
   local deadline=$(( $(now_ms) + $1 * 1000 ))
   while (( $(now_ms) < deadline )); do
@@ -430,6 +483,7 @@ cp "$work/st.json" "$work/status_start.json"
 record_pids "$work/status_start.json"
 sample "$work/status_start.json" "$work/rss_start.tsv"
 py track "$work/status_start.json" "$work/misses.json" baseline
+sample_series "$work/status_start.json" 0
 read -r -a stages <<< "$(py names "$work/status_start.json")"
 : > "$work/events.tsv"
 
@@ -514,6 +568,7 @@ while :; do
       failures=0
       py track "$work/st.json" "$work/misses.json"
       record_pids "$work/st.json"
+      sample_series "$work/st.json" "$el"
     else
       failures=$((failures + 1))
       if (( failures >= 3 )); then aborted="the supervisor stopped answering at t=$((el / 1000)) s"; break; fi
@@ -541,6 +596,7 @@ if status_to "$work/st.json"; then
   record_pids "$work/status_end.json"
   py track "$work/status_end.json" "$work/misses.json"
   sample "$work/status_end.json" "$work/rss_end.tsv"
+  sample_series "$work/status_end.json" "$(( $(now_ms) - begin ))"
 fi
 
 echo "soak: dapf stop" >&2

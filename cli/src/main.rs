@@ -9,6 +9,7 @@ mod pose;
 mod record;
 mod scenario;
 mod supervise;
+mod ur;
 
 use std::process::ExitCode;
 
@@ -47,6 +48,8 @@ enum Command {
     Camera(record::CameraArgs),
     /// Runs an experiment of the thesis's chapter 8 in the lockstep simulator.
     Scenario(scenario::ScenarioArgs),
+    /// Universal Robots tools: sim (a simulated UR controller), check, script.
+    Ur(ur::UrArgs),
 }
 
 fn main() -> ExitCode {
@@ -63,6 +66,7 @@ fn main() -> ExitCode {
         Command::Apf(args) => apf_eval::run(args),
         Command::Camera(args) => record::run(args),
         Command::Scenario(args) => scenario::run(args),
+        Command::Ur(args) => ur::run(args),
     };
     match result {
         Ok(code) => code,

@@ -36,6 +36,7 @@ impl CoreRig {
             measured_q: tc.home,
             measured_dq: [0.0; 6],
             apf: None,
+            robot_hold: None,
         };
         Self {
             task,

@@ -10,6 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::core::RobotHold;
 use crate::N;
 
 /// Measured joint state, filled by [`HardwareBackend::read`].
@@ -19,6 +20,9 @@ pub struct RobotState {
     pub q: [f64; N],
     /// Joint velocities, rad/s.
     pub dq: [f64; N],
+    /// Why the robot takes no commands now, as its controller reports it (`None`: it
+    /// does). A backend with nothing to report (the simulated robot) leaves it `None`.
+    pub hold: Option<RobotHold>,
 }
 
 /// One cycle's joint command, sent by [`HardwareBackend::write`].
@@ -106,6 +110,13 @@ pub enum BackendErrorKind {
         op: BackendOp,
         /// What the backend saw.
         reason: &'static str,
+    },
+    /// The robot could not be set up (at `configure`): what was tried and what failed,
+    /// naming the configuration key (`driver.ur.host = 10.0.0.2: …`).
+    #[error("{reason}")]
+    Setup {
+        /// What failed.
+        reason: String,
     },
     /// The cycle time passed to `read` or `write` is negative or not finite.
     #[error("dt_s = {dt_s} must be finite and >= 0")]
@@ -284,6 +295,7 @@ impl SimBackend {
             state: RobotState {
                 q: initial_q,
                 dq: [0.0; N],
+                hold: None,
             },
             ring: [[0.0; N]; MAX_LATENCY_CYCLES + 1],
             head: 0,
@@ -294,6 +306,7 @@ impl SimBackend {
         self.state = RobotState {
             q: self.initial_q,
             dq: [0.0; N],
+            hold: None,
         };
         self.ring = [[0.0; N]; MAX_LATENCY_CYCLES + 1];
         self.head = 0;
@@ -379,6 +392,7 @@ impl MirrorBackend {
             state: RobotState {
                 q: initial_q,
                 dq: [0.0; N],
+                hold: None,
             },
         }
     }
@@ -390,6 +404,7 @@ impl HardwareBackend for MirrorBackend {
         self.state = RobotState {
             q: self.initial_q,
             dq: [0.0; N],
+            hold: None,
         };
         Ok(())
     }
@@ -409,6 +424,7 @@ impl HardwareBackend for MirrorBackend {
         self.state = RobotState {
             q: self.initial_q,
             dq: [0.0; N],
+            hold: None,
         };
         Ok(())
     }
@@ -431,6 +447,7 @@ impl HardwareBackend for MirrorBackend {
         self.state = RobotState {
             q: cmd.q,
             dq: cmd.dq,
+            hold: None,
         };
         Ok(())
     }

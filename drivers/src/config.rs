@@ -38,8 +38,75 @@ pub struct DriverConfig {
     pub pause_error_rad: f64,
     /// Speed of the task timeline, in `(0, 1]` (live).
     pub speed_scale: f64,
+    /// The robot the driver commands (structural): `"sim"`, the simulated robot of
+    /// `[driver.sim]`, or `"ur"`, a Universal Robots e-Series arm (or `dapf ur sim`) over
+    /// RTDE and the reverse interface, `[driver.ur]`.
+    pub backend: BackendKind,
     /// The simulated robot (`[driver.sim]`).
     pub sim: SimConfig,
+    /// The UR arm (`[driver.ur]`), used when `backend = "ur"`.
+    pub ur: UrConfig,
+}
+
+/// `driver.backend`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BackendKind {
+    /// The simulated robot, `[driver.sim]`.
+    #[default]
+    Sim,
+    /// A UR e-Series arm, `[driver.ur]`.
+    Ur,
+}
+
+/// Largest `driver.ur.command_timeout_ms`: the longest the arm moves on after the last
+/// command before the control script stops it.
+pub const MAX_UR_COMMAND_TIMEOUT_MS: u32 = 200;
+
+/// The `[driver.ur]` section: where the arm is and how the driver reaches it (all keys
+/// structural). docs/ur.md explains each.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UrConfig {
+    /// The controller's address (IP or host name).
+    pub host: String,
+    /// RTDE port (UR: 30004).
+    pub rtde_port: u16,
+    /// Primary client port, which takes the control script (UR: 30001).
+    pub primary_port: u16,
+    /// Dashboard server port (UR: 29999).
+    pub dashboard_port: u16,
+    /// Port the driver listens on for the control script's connection (UR's ROS driver:
+    /// 50001).
+    pub reverse_port: u16,
+    /// The address the control script connects back to; empty: the local address of the
+    /// driver's RTDE connection (the interface that reaches the robot).
+    pub reverse_host: String,
+    /// Send the control script to the primary port (headless; e-Series needs Remote
+    /// Control). `false`: the script runs from a program on the robot (`dapf ur script`
+    /// prints it).
+    pub upload_script: bool,
+    /// Each command is valid this long, ms, in [2 driver periods, 200]: if no new command
+    /// arrives in time, the script on the robot stops the arm (`stopj`) and ends.
+    pub command_timeout_ms: u32,
+    /// How long the driver waits for the controller at start-up, ms.
+    pub connect_timeout_ms: u32,
+}
+
+impl Default for UrConfig {
+    fn default() -> Self {
+        Self {
+            host: String::new(),
+            rtde_port: 30004,
+            primary_port: 30001,
+            dashboard_port: 29999,
+            reverse_port: 50001,
+            reverse_host: String::new(),
+            upload_script: true,
+            command_timeout_ms: 20,
+            connect_timeout_ms: 5000,
+        }
+    }
 }
 
 impl Default for DriverConfig {
@@ -61,7 +128,9 @@ impl Default for DriverConfig {
             integral_limit_rad: [0.05; N],
             pause_error_rad: 0.2,
             speed_scale: 1.0,
+            backend: BackendKind::Sim,
             sim: SimConfig::default(),
+            ur: UrConfig::default(),
         }
     }
 }
@@ -83,6 +152,16 @@ pub enum DriverConfigError {
     /// A `[driver.sim]` key is out of range.
     #[error(transparent)]
     Sim(#[from] SimConfigError),
+    /// A `[driver.ur]` key is invalid.
+    #[error("driver.ur.{key} = {value}: {allowed}")]
+    Ur {
+        /// The key.
+        key: &'static str,
+        /// The value found, as written.
+        value: String,
+        /// What is allowed.
+        allowed: String,
+    },
     /// The jerk-limited stop from the worst reachable state of one joint takes longer than
     /// `max_stop_time_s`.
     #[error(
@@ -194,6 +273,9 @@ impl DriverConfig {
         }
         self.validate_live()?;
         self.sim.validate()?;
+        if self.backend == BackendKind::Ur {
+            self.ur.validate(self.dt_s())?;
+        }
         for j in 0..N {
             let (v, a, jk) = (
                 self.velocity_limit_rad_s[j],
@@ -260,6 +342,85 @@ impl DriverConfig {
         self.integral_limit_rad = other.integral_limit_rad;
         self.pause_error_rad = other.pause_error_rad;
         self.speed_scale = other.speed_scale;
+        Ok(())
+    }
+}
+
+impl UrConfig {
+    /// Checks every key for a driver of period `dt_s`.
+    ///
+    /// # Errors
+    /// [`DriverConfigError::Ur`] naming the first bad key.
+    pub fn validate(&self, dt_s: f64) -> Result<(), DriverConfigError> {
+        fn bad(
+            key: &'static str,
+            value: impl ToString,
+            allowed: impl Into<String>,
+        ) -> DriverConfigError {
+            DriverConfigError::Ur {
+                key,
+                value: value.to_string(),
+                allowed: allowed.into(),
+            }
+        }
+        let host = self.host.trim();
+        if host.is_empty() {
+            return Err(bad(
+                "host",
+                "\"\"",
+                "the robot's address is needed with driver.backend = \"ur\"",
+            ));
+        }
+        if host.chars().any(|c| c.is_whitespace() || c == '"') {
+            return Err(bad(
+                "host",
+                format!("{:?}", self.host),
+                "must be an IP address or a host name",
+            ));
+        }
+        if self
+            .reverse_host
+            .chars()
+            .any(|c| c.is_whitespace() || c == '"')
+        {
+            return Err(bad(
+                "reverse_host",
+                format!("{:?}", self.reverse_host),
+                "must be empty, an IP address or a host name",
+            ));
+        }
+        let ports = [
+            ("rtde_port", self.rtde_port),
+            ("primary_port", self.primary_port),
+            ("dashboard_port", self.dashboard_port),
+            ("reverse_port", self.reverse_port),
+        ];
+        for (i, (key, port)) in ports.iter().enumerate() {
+            if *port == 0 {
+                return Err(bad(key, port, "must lie in [1, 65535]"));
+            }
+            if let Some((other, _)) = ports[..i].iter().find(|(_, p)| p == port) {
+                return Err(bad(key, port, format!("is also driver.ur.{other}")));
+            }
+        }
+        let min_ms = (2.0 * dt_s * 1000.0).ceil() as u32;
+        if self.command_timeout_ms < min_ms || self.command_timeout_ms > MAX_UR_COMMAND_TIMEOUT_MS {
+            return Err(bad(
+                "command_timeout_ms",
+                self.command_timeout_ms,
+                format!(
+                    "must lie in [{min_ms}, {MAX_UR_COMMAND_TIMEOUT_MS}] (at least two driver periods, \
+                     at most 200 ms of motion on one command)"
+                ),
+            ));
+        }
+        if !(100..=60_000).contains(&self.connect_timeout_ms) {
+            return Err(bad(
+                "connect_timeout_ms",
+                self.connect_timeout_ms,
+                "must lie in [100, 60000]",
+            ));
+        }
         Ok(())
     }
 }

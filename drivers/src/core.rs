@@ -103,7 +103,9 @@
 //! range (q̇⁻ > 0, q̇⁺ < 0) or older than `apf_timeout_ms` makes the target velocity 0 through
 //! the same Ruckig call — a jerk-limited stop — while the timeline brakes with it (step 6):
 //! [`DriveMode::Stopping`], then [`DriveMode::Stopped`] once the commanded velocity is 0,
-//! with τ frozen. A fresh command resumes tracking with a reset integrator; the rate rises
+//! with τ frozen. A robot that takes no commands ([`DriverInput::robot_hold`]: a protective
+//! or emergency stop, no program running) stops the commanded state the same way
+//! ([`StopReason::Robot`]). A fresh command resumes tracking with a reset integrator; the rate rises
 //! from 0 as in step 6, and an arm that ended up off its reference re-joins it (step 7).
 //! [`DriverCore::request_stop`] stops the same way for good. A non-finite measurement or
 //! result, or a Ruckig failure, holds the last finite commanded position with zero velocity
@@ -139,6 +141,58 @@ pub struct DriverInput {
     pub measured_dq: [f64; N],
     /// The latest APF command, if any was ever received.
     pub apf: Option<ApfTerms>,
+    /// Why the robot itself takes no commands now (read from the hardware, e.g. a UR
+    /// arm's protective stop); `None` when it does. While it is set the core stops as for
+    /// a missing command and resumes once it clears.
+    pub robot_hold: Option<RobotHold>,
+}
+
+/// Why the robot does not take commands, as its controller reports it
+/// ([`crate::RobotState::hold`]). The driver stops its own commands (a jerk-limited stop of
+/// the commanded state, [`StopReason::Robot`]) and resumes only once the robot is ready
+/// again.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RobotHold {
+    /// A protective stop (UR safety mode 3); cleared by unlocking it.
+    ProtectiveStop,
+    /// An emergency stop (UR safety modes 6, 7).
+    EmergencyStop,
+    /// A safeguard stop (UR safety modes 5, 12, 13).
+    SafeguardStop,
+    /// Any other safety state that is not normal or reduced (recovery, violation, fault).
+    SafetyFault,
+    /// The arm is not powered on with its brakes released (UR robot mode not RUNNING).
+    NotRunning,
+    /// The controller does not run the program that takes the driver's commands.
+    ProgramNotRunning,
+    /// The controller's state stream stopped: the state is not current.
+    StateStale,
+}
+
+impl RobotHold {
+    /// A one-line description, for logs and the heartbeat (no allocation).
+    #[must_use]
+    pub const fn describe(self) -> &'static str {
+        match self {
+            Self::ProtectiveStop => {
+                "robot in protective stop; commands held until it is unlocked"
+            }
+            Self::EmergencyStop => "robot in emergency stop; commands held until it is released",
+            Self::SafeguardStop => {
+                "robot in safeguard stop; commands held until the safeguard is reset"
+            }
+            Self::SafetyFault => {
+                "robot safety system not normal (recovery, violation or fault); commands held"
+            }
+            Self::NotRunning => {
+                "robot arm not running (power off, idle or brakes engaged); commands held"
+            }
+            Self::ProgramNotRunning => {
+                "robot program not running (waiting for the control script to connect); commands held"
+            }
+            Self::StateStale => "robot state stream lost; commands held until it is back",
+        }
+    }
 }
 
 /// Why the driver stops.
@@ -152,6 +206,8 @@ pub enum StopReason {
     InvalidCommand,
     /// [`DriverCore::request_stop`] (SIGTERM): never resumes.
     Shutdown,
+    /// The robot takes no commands ([`DriverInput::robot_hold`]).
+    Robot(RobotHold),
 }
 
 /// Why the driver faulted.
@@ -475,6 +531,9 @@ impl DriverCore {
 
     /// Why the APF terms cannot be used this cycle, if they cannot.
     fn command_problem(&self, input: &DriverInput) -> Option<StopReason> {
+        if let Some(hold) = input.robot_hold {
+            return Some(StopReason::Robot(hold));
+        }
         let Some(apf) = input.apf else {
             return Some(StopReason::NoCommand);
         };

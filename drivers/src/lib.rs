@@ -22,7 +22,7 @@
 //!     q_dot_min: [-3.0; 6],
 //!     q_dot_max: [3.0; 6],
 //! };
-//! let input = DriverInput { t_ns: 0, measured_q: task_cfg.home, measured_dq: [0.0; 6], apf: Some(free) };
+//! let input = DriverInput { t_ns: 0, measured_q: task_cfg.home, measured_dq: [0.0; 6], apf: Some(free), robot_hold: None };
 //! let mut out = DriverOutput::default();
 //! core.step(&task, &input, &mut out);
 //! assert_eq!(out.mode, dapf_driver::DriveMode::Tracking);
@@ -42,11 +42,14 @@ pub const N: usize = 6;
 
 pub use crate::core::{
     ApfTerms, DriveMode, DriverBuildError, DriverCore, DriverInput, DriverOutput, FaultReason,
-    StopReason,
+    RobotHold, StopReason,
 };
 pub use backend::{
     BackendError, BackendErrorKind, BackendOp, HardwareBackend, Lifecycle, MirrorBackend,
     RobotCommand, RobotState, Severity, SimBackend, SimConfig, SimConfigError, MAX_LATENCY_CYCLES,
 };
-pub use config::{worst_case_stop_time_s, DriverConfig, DriverConfigError};
+pub use config::{
+    worst_case_stop_time_s, BackendKind, DriverConfig, DriverConfigError, UrConfig,
+    MAX_UR_COMMAND_TIMEOUT_MS,
+};
 pub use task::{Task, TaskBuildError, TaskConfig, TaskPoint, WaypointConfig};

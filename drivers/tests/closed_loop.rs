@@ -38,6 +38,7 @@ fn core_and_sim_backend_complete_two_loops_with_small_error() {
                 measured_q: state.q,
                 measured_dq: state.dq,
                 apf: Some(free(t_ns)),
+                robot_hold: None,
             };
             core.step(&task, &input, &mut out);
             assert_eq!(out.mode, DriveMode::Tracking);

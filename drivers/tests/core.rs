@@ -460,6 +460,7 @@ fn non_finite_measurement_faults_and_holds() {
         measured_q: [f64::NAN; 6],
         measured_dq: [0.0; 6],
         apf: Some(free(robot.t_ns)),
+        robot_hold: None,
     };
     core.step(&task, &input, &mut out);
     assert_eq!(
@@ -663,6 +664,7 @@ fn full_task_speed_on_the_sim_backend_keeps_every_joint_within_its_speed_limit()
                     measured_q: state.q,
                     measured_dq: state.dq,
                     apf: Some(free(t_ns)),
+                    robot_hold: None,
                 };
                 core.step(&task, &input, &mut out);
                 assert_eq!(out.mode, DriveMode::Tracking);

@@ -59,6 +59,7 @@ fn driver_cycle_allocates_nothing_after_warm_up() {
             measured_q: state.q,
             measured_dq: state.dq,
             apf: Some(apf),
+            robot_hold: None,
         };
         core.step(&task, &input, &mut out);
         let cmd = RobotCommand {

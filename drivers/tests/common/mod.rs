@@ -54,6 +54,7 @@ impl Ideal {
             measured_q: self.q,
             measured_dq: self.dq,
             apf,
+            robot_hold: None,
         };
         core.step(task, &input, out);
         self.q = out.q_cmd;

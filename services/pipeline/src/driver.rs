@@ -331,6 +331,7 @@ impl<B: HardwareBackend> DriverCycle<B> {
                 measured_q: self.state.q,
                 measured_dq: self.state.dq,
                 apf,
+                robot_hold: self.state.hold,
             },
             &mut self.out,
         );

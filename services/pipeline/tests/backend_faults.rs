@@ -139,6 +139,7 @@ impl HardwareBackend for Flaky {
             *state = RobotState {
                 q: [f64::NAN; 6],
                 dq: [f64::NAN; 6],
+                hold: None,
             };
             return Err(e);
         }

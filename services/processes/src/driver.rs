@@ -22,12 +22,15 @@
 //! stop: the backend is given up) and [`main`] returns the error, so the process exits
 //! non-zero and the supervisor restarts it (`restart = "always"` for the driver).
 
-use dapf_driver::{BackendError, DriverConfig, HardwareBackend, SimBackend, TaskConfig};
+use dapf_driver::{
+    BackendError, BackendKind, DriverConfig, HardwareBackend, RobotHold, SimBackend, TaskConfig,
+};
 use dapf_ipc_types::{services, ApfCommand, JointState};
 use dapf_pipeline::{period_ns, BackendStatus, DriverCycle, MAX_CONSECUTIVE_RETRIES};
 use dapf_runtime::{
     request_shutdown, Cycle, LatestReader, Runtime, RuntimeOptions, Stage, StageError, StopProgress,
 };
+use dapf_ur::UrBackend;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 
@@ -44,6 +47,8 @@ pub struct DriverProcess<B: HardwareBackend> {
     /// Once the backend is deactivated after a fault: the fault, as every later cycle
     /// reports it (formatted once).
     deactivated: Option<String>,
+    /// The robot's hold last logged.
+    logged_hold: Option<RobotHold>,
 }
 
 impl<B: HardwareBackend> DriverProcess<B> {
@@ -99,6 +104,18 @@ impl<B: HardwareBackend> DriverProcess<B> {
             return Err(self.fatal(e));
         }
         cycle.set_probe(self.cycle.output().loop_index as f64);
+        let hold = self.cycle.state().hold;
+        if hold != self.logged_hold {
+            match hold {
+                Some(h) => tracing::warn!("driver: {}", h.describe()),
+                None => tracing::info!("driver: the robot takes commands again"),
+            }
+            self.logged_hold = hold;
+        }
+        if let Some(h) = hold {
+            // Unhealthy while the robot takes no commands: `dapf status` shows why.
+            cycle.report_fault(h.describe());
+        }
         if self.cycle.backend_health().status == BackendStatus::Deactivated {
             let message = self.deactivated.get_or_insert_with(|| {
                 deactivated_message(self.cycle.backend_health().fault.as_ref())
@@ -219,18 +236,21 @@ fn deactivated_message(fault: Option<&impl std::fmt::Display>) -> String {
     }
 }
 
-impl DriverProcess<SimBackend> {
-    /// The shell of `runtime`'s configuration (`[driver]`, `[task]`, `[robot]`) on the `sim`
-    /// backend, its ports open.
+impl<B: HardwareBackend> DriverProcess<B> {
+    /// The shell of `runtime`'s configuration (`[driver]`, `[task]`, `[robot]`) on the
+    /// backend `make` builds from the validated `[driver]` and `[task]`, its ports open.
     ///
     /// # Errors
     /// [`ProcessError`] naming the section or port that failed.
-    pub fn new(runtime: &Runtime) -> Result<Self, ProcessError> {
+    pub fn with_backend(
+        runtime: &Runtime,
+        make: impl FnOnce(&DriverConfig, &TaskConfig) -> Result<B, ProcessError>,
+    ) -> Result<Self, ProcessError> {
         let cfg: DriverConfig = runtime.section("driver")?;
         cfg.validate().map_err(config_err("driver"))?;
         let task: TaskConfig = runtime.section("task")?;
         let (model, _) = robot(runtime)?;
-        let backend = SimBackend::new(&cfg.sim, task.home).map_err(config_err("driver.sim"))?;
+        let backend = make(&cfg, &task)?;
         Ok(Self {
             cycle: DriverCycle::new(cfg, &task, &model, backend)?,
             commands: runtime.reader(services::APF_COMMAND)?,
@@ -238,23 +258,64 @@ impl DriverProcess<SimBackend> {
             rejected: 0,
             logged: BackendStatus::Active,
             deactivated: None,
+            logged_hold: None,
         })
     }
 }
 
-/// Runs the driver process until SIGTERM and the robot has stopped, or until a fatal
-/// backend error.
-///
-/// # Errors
-/// [`ProcessError`] naming what failed at start-up, in the loop or at shutdown; a fatal
-/// backend error ([`ProcessError::Backend`]) after the runtime has shut down.
-pub fn main() -> Result<(), ProcessError> {
-    let mut runtime = Runtime::new(RuntimeOptions::from_env()?)?;
-    let mut process = DriverProcess::new(&runtime)?;
+impl DriverProcess<SimBackend> {
+    /// The shell on the `sim` backend (`[driver.sim]`, starting at `task.home`).
+    ///
+    /// # Errors
+    /// [`ProcessError`] naming the section or port that failed.
+    pub fn new(runtime: &Runtime) -> Result<Self, ProcessError> {
+        Self::with_backend(runtime, |cfg, task| {
+            SimBackend::new(&cfg.sim, task.home).map_err(config_err("driver.sim"))
+        })
+    }
+}
+
+impl DriverProcess<UrBackend> {
+    /// The shell on the `ur` backend (`[driver.ur]`): connects to the arm at start-up.
+    ///
+    /// # Errors
+    /// [`ProcessError`] naming the section or port that failed; the arm not reachable
+    /// within `driver.ur.connect_timeout_ms`.
+    pub fn new_ur(runtime: &Runtime) -> Result<Self, ProcessError> {
+        Self::with_backend(runtime, |cfg, _| Ok(UrBackend::new(cfg)))
+    }
+}
+
+/// Runs `process` until SIGTERM and the robot has stopped, or until a fatal backend error.
+fn run<B: HardwareBackend>(
+    mut runtime: Runtime,
+    mut process: DriverProcess<B>,
+) -> Result<(), ProcessError> {
     runtime.run(&mut process)?;
     if let Some(e) = process.fatal_error() {
         return Err(ProcessError::Backend(e.clone()));
     }
     process.cycle.deactivate()?;
     Ok(())
+}
+
+/// Runs the driver process on the backend `driver.backend` names until SIGTERM and the
+/// robot has stopped, or until a fatal backend error.
+///
+/// # Errors
+/// [`ProcessError`] naming what failed at start-up, in the loop or at shutdown; a fatal
+/// backend error ([`ProcessError::Backend`]) after the runtime has shut down.
+pub fn main() -> Result<(), ProcessError> {
+    let runtime = Runtime::new(RuntimeOptions::from_env()?)?;
+    let cfg: DriverConfig = runtime.section("driver")?;
+    match cfg.backend {
+        BackendKind::Sim => {
+            let process = DriverProcess::new(&runtime)?;
+            run(runtime, process)
+        }
+        BackendKind::Ur => {
+            let process = DriverProcess::new_ur(&runtime)?;
+            run(runtime, process)
+        }
+    }
 }

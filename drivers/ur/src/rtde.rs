@@ -5,7 +5,7 @@
 //! payload, everything big-endian. The same type byte means a request from the client and
 //! a reply from the controller, with different payloads, so there is one decoder per
 //! direction: [`decode_client`] (what a controller reads) and [`decode_server`] (what a
-//! client reads). [`Framer`] cuts packages out of a byte stream.
+//! client reads). [`frame`] cuts packages out of a byte stream.
 //!
 //! | type | client → controller | controller → client |
 //! |---|---|---|
@@ -244,6 +244,14 @@ pub enum DecodeError {
     /// A text field is not UTF-8 (names, types, messages are ASCII on UR controllers).
     #[error("RTDE package {0:?}: text is not UTF-8")]
     NotUtf8(char),
+    /// An `accepted` flag is neither 0 nor 1.
+    #[error("RTDE package {kind:?}: flag byte {value}, expected 0 or 1")]
+    BadFlag {
+        /// The package type, as a character.
+        kind: char,
+        /// The byte received.
+        value: u8,
+    },
 }
 
 /// A package sent by a client, as the controller reads it.
@@ -419,6 +427,20 @@ fn at_least(kind: u8, payload: &[u8], n: usize) -> Result<(), DecodeError> {
     }
 }
 
+/// A one-byte `accepted` payload: 0 or 1; anything else is refused, so that decoding stays
+/// canonical (re-encoding a decoded package gives back its bytes).
+fn flag(kind: u8, payload: &[u8]) -> Result<bool, DecodeError> {
+    exact(kind, payload, 1)?;
+    match payload[0] {
+        0 => Ok(false),
+        1 => Ok(true),
+        value => Err(DecodeError::BadFlag {
+            kind: char::from(kind),
+            value,
+        }),
+    }
+}
+
 fn utf8(kind: u8, bytes: &[u8]) -> Result<&str, DecodeError> {
     std::str::from_utf8(bytes).map_err(|_| DecodeError::NotUtf8(char::from(kind)))
 }
@@ -498,12 +520,9 @@ pub fn decode_client(bytes: &[u8]) -> Result<ClientPackage<'_>, DecodeError> {
 pub fn decode_server(bytes: &[u8]) -> Result<ServerPackage<'_>, DecodeError> {
     let (t, p) = whole(bytes)?;
     Ok(match t {
-        kind::REQUEST_PROTOCOL_VERSION => {
-            exact(t, p, 1)?;
-            ServerPackage::ProtocolVersion {
-                accepted: p[0] != 0,
-            }
-        }
+        kind::REQUEST_PROTOCOL_VERSION => ServerPackage::ProtocolVersion {
+            accepted: flag(t, p)?,
+        },
         kind::GET_URCONTROL_VERSION => {
             exact(t, p, 16)?;
             ServerPackage::ControllerVersion {
@@ -527,18 +546,12 @@ pub fn decode_server(bytes: &[u8]) -> Result<ServerPackage<'_>, DecodeError> {
                 types: utf8(t, &p[1..])?,
             }
         }
-        kind::START => {
-            exact(t, p, 1)?;
-            ServerPackage::Started {
-                accepted: p[0] != 0,
-            }
-        }
-        kind::PAUSE => {
-            exact(t, p, 1)?;
-            ServerPackage::Paused {
-                accepted: p[0] != 0,
-            }
-        }
+        kind::START => ServerPackage::Started {
+            accepted: flag(t, p)?,
+        },
+        kind::PAUSE => ServerPackage::Paused {
+            accepted: flag(t, p)?,
+        },
         kind::DATA_PACKAGE => {
             at_least(t, p, 1)?;
             ServerPackage::Data {

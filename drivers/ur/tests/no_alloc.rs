@@ -7,7 +7,7 @@
 use std::thread;
 use std::time::Duration;
 
-use dapf_driver::{BackendKind, DriverConfig, DriveMode, RobotHold, StopReason, TaskConfig};
+use dapf_driver::{BackendKind, DriveMode, DriverConfig, RobotHold, StopReason, TaskConfig};
 use dapf_ipc_types::{ApfCommand, ControllerKind, SampleHeader};
 use dapf_pipeline::DriverCycle;
 use dapf_testkit::{count_thread_allocations, CountingAlloc};
@@ -67,7 +67,12 @@ fn the_driver_loop_on_the_ur_backend_allocates_nothing() {
             break;
         }
     }
-    assert_eq!(cycle.state().hold, None, "the robot takes commands: {:?}", sim.snapshot());
+    assert_eq!(
+        cycle.state().hold,
+        None,
+        "the robot takes commands: {:?}",
+        sim.snapshot()
+    );
     let ((), tracking) = count_thread_allocations(|| (0..1000).for_each(|_| step(&mut cycle)));
     let sent = cycle.backend().last_sent().map_or(0, |s| s.0);
     assert_eq!(cycle.output().mode, DriveMode::Tracking);

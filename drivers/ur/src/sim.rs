@@ -134,6 +134,8 @@ pub struct Snapshot {
     pub deadman_stops: u64,
     /// Commands the program received.
     pub commands: u64,
+    /// `CLOCK_MONOTONIC` time the last command was received, ns (0: none yet).
+    pub last_command_ns: u64,
 }
 
 #[derive(Debug)]
@@ -157,6 +159,7 @@ struct Robot {
     programs: u64,
     deadman_stops: u64,
     commands: u64,
+    last_command_ns: u64,
     last_script: Option<ScriptParams>,
     drop_ticks: u32,
     stall: Option<Duration>,
@@ -224,6 +227,7 @@ impl UrSim {
                 programs: 0,
                 deadman_stops: 0,
                 commands: 0,
+                last_command_ns: 0,
                 last_script: None,
                 drop_ticks: 0,
                 stall: None,
@@ -292,6 +296,7 @@ fn snapshot(r: &Robot) -> Snapshot {
         programs: r.programs,
         deadman_stops: r.deadman_stops,
         commands: r.commands,
+        last_command_ns: r.last_command_ns,
     }
 }
 
@@ -1131,6 +1136,7 @@ fn run_program(shared: &Shared, p: &ScriptParams, gen: u64) -> String {
             let _ = stream.set_read_timeout(Some(left));
             stream.read_exact(&mut msg)
         };
+        let received_ns = crate::backend::monotonic_ns();
         let mut r = shared.lock();
         if r.program_gen != gen {
             return "stopped by the controller".into();
@@ -1139,6 +1145,7 @@ fn run_program(shared: &Shared, p: &ScriptParams, gen: u64) -> String {
             Ok(()) => match reverse::decode(&msg) {
                 Ok(c) => {
                     r.commands += 1;
+                    r.last_command_ns = received_ns;
                     wait = Duration::from_millis(c.timeout_ms.unsigned_abs().into());
                     match c.mode {
                         ControlMode::Speedj => r.speedj = c.qd,

@@ -314,6 +314,12 @@ impl StageConfigs {
             ScenarioConfigError::Invalid(format!("apf.{} = {}: {}", e.key, e.value, e.allowed))
         })?;
         self.driver.validate().map_err(|e| invalid(&e))?;
+        if self.driver.backend != dapf_driver::BackendKind::Sim {
+            return Err(ScenarioConfigError::Invalid(
+                "driver.backend = \"ur\": scenarios move their own simulated arm in lockstep, use \"sim\""
+                    .into(),
+            ));
+        }
         self.task.validate().map_err(|e| invalid(&e))?;
         self.scenario.validate()
     }
@@ -370,6 +376,19 @@ mod tests {
         );
         s.validate().unwrap();
         assert_eq!(parse("").unwrap(), ScenarioSection::default());
+    }
+
+    /// The shipped UR configurations pass `dapf config check`, but a scenario refuses them
+    /// (it moves its own simulated arm).
+    #[test]
+    fn a_scenario_refuses_the_ur_backend() {
+        for file in ["ur10e-ursim.toml", "ur10e-real.toml"] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../config")
+                .join(file);
+            let err = StageConfigs::load(&path).unwrap_err().to_string();
+            assert!(err.contains("driver.backend = \"ur\""), "{file}: {err}");
+        }
     }
 
     #[test]

@@ -19,7 +19,7 @@ use nix::sys::signal::{kill, killpg, Signal};
 use nix::unistd::Pid;
 
 use dapf_supervisor::daemon::{self, DaemonError, EXIT_ALREADY_RUNNING};
-use dapf_supervisor::state::{self, Paths, Phase, Status};
+use dapf_supervisor::state::{self, Paths, Phase, RowState, Status};
 
 /// The default configuration file.
 const DEFAULT_CONFIG: &str = "config/default.toml";
@@ -386,7 +386,11 @@ fn print_table(status: &Status, out: &mut impl Write) -> Result<()> {
             out,
             "{:<16} {:<10} {:>8} {:>10.1} {:>8} {:>9} {:>10} {:>9} {:>8} {:>12} {:>8} {:>10}  {}",
             p.name,
-            serde_json::to_value(p.state)?.as_str().unwrap_or("?"),
+            if p.robot_held && p.state == RowState::Healthy {
+                "held".to_owned()
+            } else {
+                serde_json::to_value(p.state)?.as_str().unwrap_or("?").to_owned()
+            },
             cell(p.pid.map(|v| v.to_string())),
             p.uptime_s,
             p.restarts,

@@ -26,8 +26,11 @@ pub mod warnings {
     pub const MLOCK_DENIED: u32 = 1 << 1;
     /// Pinning to the requested CPU cores was denied.
     pub const AFFINITY_DENIED: u32 = 1 << 2;
+    /// The robot takes no commands (a protective or emergency stop, no program running on
+    /// its controller): the driver runs and holds; `Health::last_error` says why.
+    pub const ROBOT_HELD: u32 = 1 << 3;
     /// Every known bit; any other bit is rejected by validation.
-    pub const ALL: u32 = RT_PRIORITY_DENIED | MLOCK_DENIED | AFFINITY_DENIED;
+    pub const ALL: u32 = RT_PRIORITY_DENIED | MLOCK_DENIED | AFFINITY_DENIED | ROBOT_HELD;
 }
 
 /// Lifecycle state of a process, stored as `u32` in [`Health::state`].
@@ -575,12 +578,12 @@ mod tests {
                 field: Field::new("Health.warnings"),
                 value: 0x204,
                 unknown: 0x200,
-                known: 0x7
+                known: 0xf
             }
         );
         assert_eq!(
             err.to_string(),
-            "Health.warnings = 0x204 has unknown bits 0x200 (known: 0x7)"
+            "Health.warnings = 0x204 has unknown bits 0x200 (known: 0xf)"
         );
     }
 

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use dapf_config::{Config, ConfigError, ReloadPlan, SectionSchema};
 use dapf_ipc_types::services::{self, create_publisher, PortCreateError, ServiceOpenError};
-use dapf_ipc_types::{Health, LiveConfig, SampleHeader, ValidationError};
+use dapf_ipc_types::{warnings, Health, LiveConfig, SampleHeader, ValidationError};
 use dapf_runtime::{
     cleanup_dead_nodes, iceoryx2_config, install_signal_handlers, list_nodes, monotonic_ns,
     remove_instance_segment, shutdown_requested, take_hangup, IoxConfigError, LatestReader,
@@ -868,6 +868,7 @@ impl Daemon {
                     last_error: own_error.or_else(|| p.last_error.clone()),
                     config_generation: h.map(|h| h.config_generation),
                     probe: h.map(|h| h.probe),
+                    robot_held: h.is_some_and(|h| h.warnings & warnings::ROBOT_HELD != 0),
                     last_failure_mono_ns: p.last_failure.map(nanos),
                     healthy_since_mono_ns: p.healthy_since.map(nanos),
                 }

@@ -436,6 +436,10 @@ pub struct ProcessRow {
     pub config_generation: Option<u64>,
     /// The process's `Health::probe` figure.
     pub probe: Option<f64>,
+    /// The driver's robot takes no commands (protective or emergency stop, no program on
+    /// its controller; `last_error` says why): the `ROBOT_HELD` warning of its heartbeat.
+    #[serde(default)]
+    pub robot_held: bool,
     /// `CLOCK_MONOTONIC` ns at which the supervisor last detected a failure.
     pub last_failure_mono_ns: Option<u64>,
     /// `CLOCK_MONOTONIC` ns at which the process last became healthy.

@@ -25,7 +25,7 @@
 use dapf_driver::{
     BackendError, BackendKind, DriverConfig, HardwareBackend, RobotHold, SimBackend, TaskConfig,
 };
-use dapf_ipc_types::{services, ApfCommand, JointState};
+use dapf_ipc_types::{services, warnings, ApfCommand, JointState};
 use dapf_pipeline::{period_ns, BackendStatus, DriverCycle, MAX_CONSECUTIVE_RETRIES};
 use dapf_runtime::{
     request_shutdown, Cycle, LatestReader, Runtime, RuntimeOptions, Stage, StageError, StopProgress,
@@ -112,10 +112,9 @@ impl<B: HardwareBackend> DriverProcess<B> {
             }
             self.logged_hold = hold;
         }
-        if let Some(h) = hold {
-            // Unhealthy while the robot takes no commands: `dapf status` shows why.
-            cycle.report_fault(h.describe());
-        }
+        // The process runs as it should while its robot is held: healthy, with the reason
+        // in its heartbeat (`dapf status` shows the driver as held, and why).
+        cycle.report_condition(warnings::ROBOT_HELD, hold.map(RobotHold::describe));
         if self.cycle.backend_health().status == BackendStatus::Deactivated {
             let message = self.deactivated.get_or_insert_with(|| {
                 deactivated_message(self.cycle.backend_health().fault.as_ref())

@@ -293,6 +293,25 @@ impl Cycle<'_> {
         self.health.set_last_error(message);
     }
 
+    /// Reports a standing condition that is not a fault of the process (the driver's robot
+    /// held by its own safety system): with `Some(message)` the heartbeat carries the
+    /// [`dapf_ipc_types::warnings`] bit `bit` and `message` as its last error, and the
+    /// process stays healthy; with `None` the bit is cleared, and the last error with it if
+    /// the bit was set. Copies without allocating.
+    pub fn report_condition(&mut self, bit: u32, message: Option<&str>) {
+        match message {
+            Some(m) => {
+                self.health.warnings |= bit;
+                self.health.set_last_error(m);
+            }
+            None if self.health.warnings & bit != 0 => {
+                self.health.warnings &= !bit;
+                self.health.set_last_error("");
+            }
+            None => {}
+        }
+    }
+
     /// Whether [`Cycle::frame_processed`] recorded a new frame in this cycle.
     #[must_use]
     pub fn processed_frame(&self) -> bool {

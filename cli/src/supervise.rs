@@ -389,7 +389,10 @@ fn print_table(status: &Status, out: &mut impl Write) -> Result<()> {
             if p.robot_held && p.state == RowState::Healthy {
                 "held".to_owned()
             } else {
-                serde_json::to_value(p.state)?.as_str().unwrap_or("?").to_owned()
+                serde_json::to_value(p.state)?
+                    .as_str()
+                    .unwrap_or("?")
+                    .to_owned()
             },
             cell(p.pid.map(|v| v.to_string())),
             p.uptime_s,

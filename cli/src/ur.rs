@@ -36,6 +36,20 @@ enum UrCommand {
     /// Prints dapf's control script for a configuration's `[driver.ur]`, to run it from
     /// a program on the robot (`driver.ur.upload_script = false`).
     Script(ScriptArgs),
+    /// Sends one command to a controller's dashboard server (e.g. `unlock protective
+    /// stop`; `dapf ur sim` also takes `sim protective stop`, …) and prints the answer.
+    Dashboard(DashboardArgs),
+}
+
+#[derive(Args, Debug)]
+struct DashboardArgs {
+    /// The controller's address.
+    host: String,
+    /// The command, as one argument (quote it).
+    command: String,
+    /// Dashboard port.
+    #[arg(long, default_value_t = 29999)]
+    port: u16,
 }
 
 #[derive(Args, Debug)]
@@ -91,6 +105,13 @@ pub fn run(args: UrArgs) -> Result<ExitCode> {
         UrCommand::Sim(a) => sim(a),
         UrCommand::Check(a) => check(&a),
         UrCommand::Script(a) => script(a),
+        UrCommand::Dashboard(a) => {
+            let mut reader = connect_dashboard(&a.host, a.port)
+                .with_context(|| format!("dashboard {}:{}", a.host, a.port))?;
+            println!("{}", ask(&mut reader, a.command.trim())?);
+            let _ = reader.get_mut().write_all(b"quit\n");
+            Ok(ExitCode::SUCCESS)
+        }
     }
 }
 
@@ -139,9 +160,14 @@ fn sim(a: SimArgs) -> Result<ExitCode> {
     let signal = signals.wait().context("waiting for SIGINT/SIGTERM")?;
     let s = sim.snapshot();
     sim.stop();
-    println!(
+    // Whoever started it may have stopped reading.
+    let _ = writeln!(
+        std::io::stdout(),
         "dapf ur sim: {signal:?}: stopped after {:.1} s, {} programs, {} commands, {} deadman stops",
-        s.t_s, s.programs, s.commands, s.deadman_stops
+        s.t_s,
+        s.programs,
+        s.commands,
+        s.deadman_stops
     );
     Ok(ExitCode::SUCCESS)
 }
@@ -154,7 +180,8 @@ fn ask(reader: &mut BufReader<TcpStream>, cmd: &str) -> Result<String> {
     Ok(line.trim_end().to_owned())
 }
 
-fn dashboard(host: &str, port: u16) -> Result<Vec<(String, String)>> {
+/// A connection to a dashboard server, its welcome line read.
+fn connect_dashboard(host: &str, port: u16) -> Result<BufReader<TcpStream>> {
     let addr = (host, port)
         .to_socket_addrs()?
         .next()
@@ -164,6 +191,11 @@ fn dashboard(host: &str, port: u16) -> Result<Vec<(String, String)>> {
     let mut reader = BufReader::new(stream);
     let mut welcome = String::new();
     reader.read_line(&mut welcome)?;
+    Ok(reader)
+}
+
+fn dashboard(host: &str, port: u16) -> Result<Vec<(String, String)>> {
+    let mut reader = connect_dashboard(host, port)?;
     let mut out = Vec::new();
     for cmd in [
         "PolyscopeVersion",

@@ -23,6 +23,10 @@ pub struct RobotState {
     /// Why the robot takes no commands now, as its controller reports it (`None`: it
     /// does). A backend with nothing to report (the simulated robot) leaves it `None`.
     pub hold: Option<RobotHold>,
+    /// The share of the commanded speed the robot runs at, when its controller scales it
+    /// (a UR arm's speed slider or reduced mode: RTDE `speed_scaling`); `None` when the
+    /// backend does not know of any.
+    pub speed_scaling: Option<f64>,
 }
 
 /// One cycle's joint command, sent by [`HardwareBackend::write`].
@@ -296,6 +300,7 @@ impl SimBackend {
                 q: initial_q,
                 dq: [0.0; N],
                 hold: None,
+                speed_scaling: None,
             },
             ring: [[0.0; N]; MAX_LATENCY_CYCLES + 1],
             head: 0,
@@ -307,6 +312,7 @@ impl SimBackend {
             q: self.initial_q,
             dq: [0.0; N],
             hold: None,
+            speed_scaling: None,
         };
         self.ring = [[0.0; N]; MAX_LATENCY_CYCLES + 1];
         self.head = 0;
@@ -393,6 +399,7 @@ impl MirrorBackend {
                 q: initial_q,
                 dq: [0.0; N],
                 hold: None,
+                speed_scaling: None,
             },
         }
     }
@@ -405,6 +412,7 @@ impl HardwareBackend for MirrorBackend {
             q: self.initial_q,
             dq: [0.0; N],
             hold: None,
+            speed_scaling: None,
         };
         Ok(())
     }
@@ -425,6 +433,7 @@ impl HardwareBackend for MirrorBackend {
             q: self.initial_q,
             dq: [0.0; N],
             hold: None,
+            speed_scaling: None,
         };
         Ok(())
     }
@@ -448,6 +457,7 @@ impl HardwareBackend for MirrorBackend {
             q: cmd.q,
             dq: cmd.dq,
             hold: None,
+            speed_scaling: None,
         };
         Ok(())
     }

@@ -29,8 +29,12 @@ pub mod warnings {
     /// The robot takes no commands (a protective or emergency stop, no program running on
     /// its controller): the driver runs and holds; `Health::last_error` says why.
     pub const ROBOT_HELD: u32 = 1 << 3;
+    /// The robot runs slower than commanded (a UR arm's speed slider or reduced mode);
+    /// `Health::last_error` gives the factor.
+    pub const ROBOT_SLOWED: u32 = 1 << 4;
     /// Every known bit; any other bit is rejected by validation.
-    pub const ALL: u32 = RT_PRIORITY_DENIED | MLOCK_DENIED | AFFINITY_DENIED | ROBOT_HELD;
+    pub const ALL: u32 =
+        RT_PRIORITY_DENIED | MLOCK_DENIED | AFFINITY_DENIED | ROBOT_HELD | ROBOT_SLOWED;
 }
 
 /// Lifecycle state of a process, stored as `u32` in [`Health::state`].
@@ -578,12 +582,12 @@ mod tests {
                 field: Field::new("Health.warnings"),
                 value: 0x204,
                 unknown: 0x200,
-                known: 0xf
+                known: 0x1f
             }
         );
         assert_eq!(
             err.to_string(),
-            "Health.warnings = 0x204 has unknown bits 0x200 (known: 0xf)"
+            "Health.warnings = 0x204 has unknown bits 0x200 (known: 0x1f)"
         );
     }
 

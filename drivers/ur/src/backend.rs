@@ -410,6 +410,7 @@ impl HardwareBackend for UrBackend {
             } else {
                 state::hold(s.robot_mode, s.safety_mode, s.runtime_state, connected)
             },
+            speed_scaling: Some(s.speed_scaling),
         };
         Ok(())
     }

@@ -140,6 +140,7 @@ impl HardwareBackend for Flaky {
                 q: [f64::NAN; 6],
                 dq: [f64::NAN; 6],
                 hold: None,
+                speed_scaling: None,
             };
             return Err(e);
         }

@@ -22,6 +22,8 @@
 //! stop: the backend is given up) and [`main`] returns the error, so the process exits
 //! non-zero and the supervisor restarts it (`restart = "always"` for the driver).
 
+use std::fmt::Write as _;
+
 use dapf_driver::{
     BackendError, BackendKind, DriverConfig, HardwareBackend, RobotHold, SimBackend, TaskConfig,
 };
@@ -49,7 +51,14 @@ pub struct DriverProcess<B: HardwareBackend> {
     deactivated: Option<String>,
     /// The robot's hold last logged.
     logged_hold: Option<RobotHold>,
+    /// The robot's speed scaling last reported, percent, while below [`SLOWED_BELOW`].
+    slowed_percent: Option<u32>,
+    /// Its message (capacity reserved at start: formatting it does not allocate).
+    slowed_message: String,
 }
+
+/// A robot whose controller scales its speed below this share is reported as slowed.
+const SLOWED_BELOW: f64 = 0.995;
 
 impl<B: HardwareBackend> DriverProcess<B> {
     /// The cycle (core, task, backend).
@@ -112,9 +121,37 @@ impl<B: HardwareBackend> DriverProcess<B> {
             }
             self.logged_hold = hold;
         }
-        // The process runs as it should while its robot is held: healthy, with the reason
-        // in its heartbeat (`dapf status` shows the driver as held, and why).
-        cycle.report_condition(warnings::ROBOT_HELD, hold.map(RobotHold::describe));
+        // The process runs as it should while its robot is held or slowed: healthy, with
+        // the reason in its heartbeat (`dapf status` shows the driver as held, and why).
+        let scaling = self
+            .cycle
+            .state()
+            .speed_scaling
+            .filter(|f| hold.is_none() && *f < SLOWED_BELOW);
+        // Percent, so that the message is formatted (into its own buffer, no allocation)
+        // only when the figure changes.
+        let percent = scaling.map(|f| (f * 100.0).round() as u32);
+        if percent != self.slowed_percent {
+            self.slowed_percent = percent;
+            self.slowed_message.clear();
+            if let Some(p) = percent {
+                let _ = write!(
+                    self.slowed_message,
+                    "robot speed scaling {p} % (speed slider or reduced mode): the arm runs slower than commanded"
+                );
+                tracing::warn!("driver: {}", self.slowed_message);
+            }
+        }
+        if hold.is_some() {
+            cycle.report_condition(warnings::ROBOT_SLOWED, None);
+            cycle.report_condition(warnings::ROBOT_HELD, hold.map(RobotHold::describe));
+        } else {
+            cycle.report_condition(warnings::ROBOT_HELD, None);
+            cycle.report_condition(
+                warnings::ROBOT_SLOWED,
+                percent.map(|_| self.slowed_message.as_str()),
+            );
+        }
         if self.cycle.backend_health().status == BackendStatus::Deactivated {
             let message = self.deactivated.get_or_insert_with(|| {
                 deactivated_message(self.cycle.backend_health().fault.as_ref())
@@ -258,6 +295,8 @@ impl<B: HardwareBackend> DriverProcess<B> {
             logged: BackendStatus::Active,
             deactivated: None,
             logged_hold: None,
+            slowed_percent: None,
+            slowed_message: String::with_capacity(128),
         })
     }
 }

@@ -17,11 +17,14 @@
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use dapf_driver::{BackendKind, DriverConfig, HardwareBackend, SimBackend, TaskConfig};
+use dapf_driver::{DriverConfig, HardwareBackend, SimBackend, TaskConfig};
 use dapf_ipc_types::{ApfCommand, ControllerKind, SampleHeader};
 use dapf_pipeline::DriverCycle;
 use dapf_runtime::{apply_rt, monotonic_ns, PeriodicClock, RtRequest};
-use dapf_ur::{SimOptions, UrBackend, UrSim};
+use dapf_ur::{UrBackend, UrSim};
+
+#[path = "../tests/common/mod.rs"]
+mod common;
 
 const RATE_HZ: f64 = 500.0;
 const PRIORITY: u8 = 80;
@@ -187,24 +190,9 @@ fn main() {
         mlock: true,
     });
     let base = 33004;
-    let sim = UrSim::start(SimOptions {
-        rtde_port: base,
-        dashboard_port: base + 1,
-        primary_port: base + 2,
-        ..SimOptions::default()
-    })
-    .expect("simulator");
+    let (sim, ur_cfg) = common::loopback(base, 5.0);
     let task = TaskConfig::default();
     let model = dapf_kinematics::builtin("ur10e").expect("model");
-    let mut ur_cfg = DriverConfig {
-        backend: BackendKind::Ur,
-        ..DriverConfig::default()
-    };
-    ur_cfg.ur.host = "127.0.0.1".into();
-    ur_cfg.ur.rtde_port = base;
-    ur_cfg.ur.dashboard_port = base + 1;
-    ur_cfg.ur.primary_port = base + 2;
-    ur_cfg.ur.reverse_port = base + 3;
     let sim_cfg = DriverConfig::default();
     let mut ur =
         DriverCycle::new(ur_cfg.clone(), &task, &model, UrBackend::new(&ur_cfg)).expect("ur cycle");

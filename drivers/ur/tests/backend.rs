@@ -2,6 +2,8 @@
 //! script upload, the reverse connection, commands moving the arm, the deadman, a
 //! protective stop and the re-upload after its unlock, a lost RTDE stream.
 
+mod common;
+
 use std::io::{BufRead, BufReader, Write};
 use std::net::TcpStream;
 use std::thread;
@@ -11,29 +13,10 @@ use dapf_driver::{
     BackendKind, DriverConfig, HardwareBackend, RobotCommand, RobotHold, RobotState,
 };
 use dapf_ur::sim::Fault;
-use dapf_ur::{SimOptions, UrBackend, UrSim};
+use dapf_ur::{UrBackend, UrSim};
 
-/// A simulator and a driver configuration on ports of their own (`base` + 0..4).
 fn setup(base: u16) -> (UrSim, DriverConfig) {
-    let sim = UrSim::start(SimOptions {
-        rtde_port: base,
-        dashboard_port: base + 1,
-        primary_port: base + 2,
-        unlock_delay_s: 0.2,
-        ..SimOptions::default()
-    })
-    .expect("the simulator starts");
-    let mut cfg = DriverConfig {
-        backend: BackendKind::Ur,
-        ..DriverConfig::default()
-    };
-    cfg.ur.host = "127.0.0.1".into();
-    cfg.ur.rtde_port = base;
-    cfg.ur.dashboard_port = base + 1;
-    cfg.ur.primary_port = base + 2;
-    cfg.ur.reverse_port = base + 3;
-    cfg.validate().expect("valid");
-    (sim, cfg)
+    common::loopback(base, 0.2)
 }
 
 /// Runs the backend at 500 Hz for at most `timeout`, writing `dq` every cycle (None:

@@ -7,36 +7,22 @@
 use std::thread;
 use std::time::Duration;
 
-use dapf_driver::{BackendKind, DriveMode, DriverConfig, RobotHold, StopReason, TaskConfig};
+use dapf_driver::{DriveMode, RobotHold, StopReason, TaskConfig};
 use dapf_ipc_types::{ApfCommand, ControllerKind, SampleHeader};
 use dapf_pipeline::DriverCycle;
 use dapf_testkit::{count_thread_allocations, CountingAlloc};
 use dapf_ur::backend::monotonic_ns;
 use dapf_ur::sim::Fault;
-use dapf_ur::{SimOptions, UrBackend, UrSim};
+use dapf_ur::UrBackend;
+
+mod common;
 
 #[global_allocator]
 static A: CountingAlloc = CountingAlloc;
 
 #[test]
 fn the_driver_loop_on_the_ur_backend_allocates_nothing() {
-    let base = 32404;
-    let sim = UrSim::start(SimOptions {
-        rtde_port: base,
-        dashboard_port: base + 1,
-        primary_port: base + 2,
-        ..SimOptions::default()
-    })
-    .expect("simulator");
-    let mut cfg = DriverConfig {
-        backend: BackendKind::Ur,
-        ..DriverConfig::default()
-    };
-    cfg.ur.host = "127.0.0.1".into();
-    cfg.ur.rtde_port = base;
-    cfg.ur.dashboard_port = base + 1;
-    cfg.ur.primary_port = base + 2;
-    cfg.ur.reverse_port = base + 3;
+    let (sim, cfg) = common::loopback(32404, 5.0);
     let task = TaskConfig::default();
     let model = dapf_kinematics::builtin("ur10e").expect("model");
     let backend = UrBackend::new(&cfg);

@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 use dapf_driver::{
     BackendKind, DriverConfig, HardwareBackend, RobotCommand, RobotHold, RobotState,
 };
+use dapf_ur::rtde::{decode_server, encode_client, frame, ClientPackage, ServerPackage};
 use dapf_ur::sim::Fault;
 use dapf_ur::{UrBackend, UrSim};
 
@@ -199,4 +200,100 @@ fn no_controller_fails_configure_with_the_reason() {
         msg.contains("driver.ur.host = 127.0.0.1") && msg.contains("127.0.0.1:32304"),
         "{msg}"
     );
+}
+
+/// Sends one client package on `s` and returns the next reply's bytes.
+fn exchange(s: &mut TcpStream, pkg: &ClientPackage<'_>) -> Vec<u8> {
+    use std::io::Read;
+    let mut out = Vec::new();
+    encode_client(pkg, &mut out).expect("encode");
+    s.write_all(&out).expect("send");
+    let mut buf = vec![0u8; 4096];
+    let mut len = 0;
+    loop {
+        if let Some((_, _, n)) = frame(&buf[..len]).expect("frame") {
+            return buf[..n].to_vec();
+        }
+        len += s.read(&mut buf[len..]).expect("receive");
+    }
+}
+
+/// The simulator's RTDE server: an output it does not have is `NOT_FOUND` (recipe 0), an
+/// input another client set up is `IN_USE`, and it is free again once that client left.
+#[test]
+fn the_simulator_answers_not_found_and_in_use() {
+    let (_sim, _cfg) = setup(32504);
+    let connect = || {
+        let mut s = TcpStream::connect(("127.0.0.1", 32504)).expect("RTDE");
+        let v = exchange(
+            &mut s,
+            &ClientPackage::RequestProtocolVersion { version: 2 },
+        );
+        assert_eq!(
+            decode_server(&v),
+            Ok(ServerPackage::ProtocolVersion { accepted: true })
+        );
+        s
+    };
+    let mut a = connect();
+    let reply = exchange(
+        &mut a,
+        &ClientPackage::SetupOutputs {
+            frequency: 125.0,
+            names: "timestamp,joint_temperatures,actual_q,",
+        },
+    );
+    assert_eq!(
+        decode_server(&reply),
+        Ok(ServerPackage::OutputSetup {
+            recipe_id: 0,
+            types: "DOUBLE,NOT_FOUND,VECTOR6D"
+        })
+    );
+    let names = "input_int_register_24,speed_slider_fraction";
+    let reply = exchange(&mut a, &ClientPackage::SetupInputs { names });
+    assert_eq!(
+        decode_server(&reply),
+        Ok(ServerPackage::InputSetup {
+            recipe_id: 2,
+            types: "INT32,DOUBLE"
+        })
+    );
+    let mut b = connect();
+    let reply = exchange(
+        &mut b,
+        &ClientPackage::SetupInputs {
+            names: "speed_slider_fraction",
+        },
+    );
+    assert_eq!(
+        decode_server(&reply),
+        Ok(ServerPackage::InputSetup {
+            recipe_id: 0,
+            types: "IN_USE"
+        })
+    );
+    drop(a);
+    let deadline = Instant::now() + Duration::from_secs(2);
+    loop {
+        let reply = exchange(
+            &mut b,
+            &ClientPackage::SetupInputs {
+                names: "speed_slider_fraction",
+            },
+        );
+        if let Ok(ServerPackage::InputSetup {
+            recipe_id,
+            types: "DOUBLE",
+        }) = decode_server(&reply)
+        {
+            assert!(recipe_id >= 2);
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the input stayed in use after its client left"
+        );
+        thread::sleep(Duration::from_millis(20));
+    }
 }

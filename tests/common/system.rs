@@ -1,6 +1,7 @@
-//! Running the whole pipeline of `config/default.toml` and reading it from the outside:
-//! the configuration with a test's own state directory, prefix and overrides, and a
-//! recorder of every joint state, camera frame header and APF command.
+//! Running the whole pipeline of a shipped configuration (`config/default.toml`,
+//! `config/ur10e-ursim.toml`, ...) and reading it from the outside: the configuration
+//! with a test's own state directory, prefix and overrides, and a recorder of every joint
+//! state, camera frame header and APF command.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -18,12 +19,18 @@ use super::Instance;
 /// `config/default.toml` with `it`'s state directory and iceoryx2 prefix, and the TOML
 /// tables of `overrides` laid over it (a key in `overrides` replaces the default's).
 pub fn default_config_with(it: &Instance, overrides: &str) -> String {
-    let default = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../config/default.toml"
-    ))
-    .expect("config/default.toml");
-    let mut doc: toml::Table = default.parse().expect("config/default.toml is TOML");
+    shipped_config_with("default.toml", it, overrides)
+}
+
+/// The shipped configuration `config/<name>` with `it`'s state directory and iceoryx2
+/// prefix, and the TOML tables of `overrides` laid over it (a key in `overrides` replaces
+/// the shipped file's).
+pub fn shipped_config_with(name: &str, it: &Instance, overrides: &str) -> String {
+    let path = format!("{}/../config/{name}", env!("CARGO_MANIFEST_DIR"));
+    let shipped = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let mut doc: toml::Table = shipped
+        .parse()
+        .unwrap_or_else(|e| panic!("{path} is not TOML: {e}"));
     let instance: toml::Table = format!(
         "[supervisor]\nstate_dir = \"{}\"\niceoryx2_prefix = \"{}\"\n",
         it.dir.join("state").display(),

@@ -3,11 +3,14 @@
 //!
 //! - latency from an RTDE state's arrival (the backend's RTDE thread, `CLOCK_MONOTONIC`)
 //!   to the command computed from it being written to the reverse-interface socket, and
-//!   to its receipt by the controller (the simulator's script model);
+//!   to its receipt by the controller (the simulator's script model); it is the state's
+//!   age at the cycle's start (the phase between the controller's 500 Hz and the
+//!   driver's, constant within a run, anywhere in one period from run to run) plus the
+//!   cycle start → socket time, both reported;
 //! - the driver cycle's own time (read, core step, write);
 //! - the loop's wake-up latency (actual − programmed start of each 2 ms cycle) with the
-//!   `ur` backend and with the `sim` backend, in alternating blocks, and `cyclictest`
-//!   (Debian `rt-tests`) at the same rate and priority over the same window.
+//!   `ur` backend, then with the `sim` backend, and `cyclictest` (Debian `rt-tests`) at
+//!   the same rate and priority over both.
 //!
 //! `cargo bench -p dapf-ur --bench ur_loop` (`DAPF_BENCH_SECONDS`, default 20: the time of
 //! each backend). SCHED_FIFO 80 and mlockall when allowed (as root), else normal
@@ -28,7 +31,6 @@ mod common;
 
 const RATE_HZ: f64 = 500.0;
 const PRIORITY: u8 = 80;
-const BLOCK_S: f64 = 2.0;
 
 fn stats(v: &mut [f64]) -> (f64, f64, f64) {
     v.sort_by(f64::total_cmp);
@@ -66,6 +68,7 @@ struct Figures {
     wake_us: Vec<f64>,
     cycle_us: Vec<f64>,
     to_socket_us: Vec<f64>,
+    cycle_to_socket_us: Vec<f64>,
     to_robot_us: Vec<f64>,
     state_age_us: Vec<f64>,
 }
@@ -106,10 +109,13 @@ fn command_path(sim: &UrSim, cycle: &DriverCycle<UrBackend>, t: u64, f: &mut Fig
                 break;
             }
         }
-        std::hint::spin_loop();
+        // Every thread here runs SCHED_FIFO at one priority: spinning would keep the
+        // reverse thread off this core.
+        std::thread::yield_now();
     }
     let Some(at) = on_socket else { return };
     f.to_socket_us.push(at.saturating_sub(recv) as f64 / 1e3);
+    f.cycle_to_socket_us.push(at.saturating_sub(t) as f64 / 1e3);
     while monotonic_ns() < wait_end {
         let s = sim.snapshot();
         if s.last_command_ns >= at {
@@ -214,22 +220,27 @@ fn main() {
         "the control script did not connect: {:?}",
         sim.snapshot()
     );
-    let blocks = ((secs / BLOCK_S).ceil() as u64).max(1);
     let hist = std::env::temp_dir().join(format!("dapf-ur-bench-ct-{}.txt", std::process::id()));
-    let ct = cyclictest((2.0 * blocks as f64 * BLOCK_S).ceil() as u64, &hist);
+    let ct = cyclictest((2.0 * secs).ceil() as u64, &hist);
     let (mut fu, mut fs) = (Figures::default(), Figures::default());
-    for _ in 0..blocks {
-        block(&mut ur, BLOCK_S, &mut fu, |c, t, f| {
-            command_path(&sim, c, t, f)
-        });
-        block(&mut local, BLOCK_S, &mut fs, |_, _, _| {});
-    }
+    // One phase per backend: a pause of the ur loop longer than the command timeout would
+    // end the control script (its deadman).
+    let programs = sim.snapshot().programs;
+    block(&mut ur, secs, &mut fu, |c, t, f| {
+        command_path(&sim, c, t, f)
+    });
+    let s = sim.snapshot();
+    let (programs, deadman) = (s.programs - programs, s.deadman_stops);
+    block(&mut local, secs, &mut fs, |_, _, _| {});
     let ct_result = ct
         .and_then(|mut c| c.wait().ok())
         .and_then(|_| histogram(&hist));
     let _ = std::fs::remove_file(&hist);
     println!(
-        "ur_loop: driver loop at {RATE_HZ} Hz, {blocks} alternating blocks of {BLOCK_S} s per backend; {}",
+        "ur_loop: driver loop at {RATE_HZ} Hz, {:.0} s on the ur backend, then {:.0} s on the sim backend \
+         ({programs} control-script restarts, {deadman} deadman stops); {}",
+        secs,
+        secs,
         if rt.messages.is_empty() {
             format!("SCHED_FIFO {PRIORITY}, mlockall")
         } else {
@@ -244,6 +255,10 @@ fn main() {
     row(
         "ur: RTDE state arrival -> command at the controller",
         &mut fu.to_robot_us,
+    );
+    row(
+        "ur: cycle start -> command on the socket",
+        &mut fu.cycle_to_socket_us,
     );
     row(
         "ur: age of the state at the cycle's start",

@@ -671,8 +671,10 @@ fn serve(
             if let Err(e) = send(&mut stream, &msg) {
                 return e;
             }
-            shared.sent_stamp_ns.store(c.stamp_ns, Ordering::Release);
+            // In this order: a reader that sees the new stamp (or sequence number) also
+            // sees the new time.
             shared.sent_at_ns.store(monotonic_ns(), Ordering::Release);
+            shared.sent_stamp_ns.store(c.stamp_ns, Ordering::Release);
             shared.sent_seq.store(c.seq, Ordering::Release);
             if mode == ControlMode::Stopped {
                 return "the driver sent STOPPED".into();

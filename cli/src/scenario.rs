@@ -46,6 +46,11 @@ pub struct ScenarioArgs {
     /// The configuration whose stage sections every scenario starts from.
     #[arg(short = 'c', long = "config", default_value = "config/default.toml")]
     config: PathBuf,
+    /// Cameras every run renders and fuses: the first N of the configuration's (`[camera]`
+    /// or `[cameras.*]`); 2 with a one-camera configuration adds a second camera at the
+    /// robot's side (that of config/two-cameras.toml). Default: the configuration's.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4))]
+    cameras: Option<u32>,
     /// Runs at once (each is single-threaded). Default: the machine's cores.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=64))]
     jobs: Option<u32>,
@@ -81,7 +86,7 @@ fn summary_line(meta: &RunMeta, m: &Metrics, t: &StepTimes, wall_s: f64) -> Stri
         .map_or_else(|| "-".to_owned(), |s| format!("{s:.2} s"));
     format!(
         "{:<26} {:<4}  min sep {:>7.3} m (tcp {:.3})  <safety {:>6.2} s  moving contacts {}  \
-         tcp disp {:.3} m (final {:.4})  speed ratio {:.3} (task {:.3}, repulsion {:.3}, resume overshoot {:.3})  \
+         tcp disp {:.3} m (final {:.4})  blocked q1-q3 {:.2}/{:.2}/{:.2} s  speed ratio {:.3} (task {:.3}, repulsion {:.3}, resume overshoot {:.3})  \
          repulsions {} (lost {lost} each)  stops {:>2} (speed {}, sing {}, \
          prox {})  min|det J| {:.2e}  min|f3| {:.3}  min|h| {:.3}  min|g5| {:.3}  loops {} \
          (task {task}, with re-arms {rearm})  apf {:.1}/{:.1} us  driver {:.1}/{:.1} us \
@@ -94,6 +99,9 @@ fn summary_line(meta: &RunMeta, m: &Metrics, t: &StepTimes, wall_s: f64) -> Stri
         m.moving_contacts,
         m.tcp_max_displacement_m,
         m.final_tcp_error_m,
+        m.blocked_s[0],
+        m.blocked_s[1],
+        m.blocked_s[2],
         m.max_speed_ratio,
         m.max_speed_ratio_task,
         m.max_speed_ratio_repulsion,
@@ -162,8 +170,11 @@ pub fn run(args: ScenarioArgs) -> Result<ExitCode> {
             file.display()
         );
     }
-    let base = StageConfigs::load(&args.config)
+    let mut base = StageConfigs::load(&args.config)
         .with_context(|| format!("-c {}", args.config.display()))?;
+    if let Some(n) = args.cameras {
+        base.set_cameras(n as usize)?;
+    }
     let names: Vec<&str> = if args.name == "all" {
         SCENARIOS.to_vec()
     } else {
@@ -250,8 +261,11 @@ pub fn run(args: ScenarioArgs) -> Result<ExitCode> {
 
 /// `dapf scenario run FILE`: one run of the scene into `--out` itself.
 fn run_scene(args: &ScenarioArgs, file: &Path) -> Result<ExitCode> {
-    let scene = SceneFile::load(file, &args.config)
+    let mut scene = SceneFile::load(file, &args.config)
         .with_context(|| format!("scene over -c {}", args.config.display()))?;
+    if let Some(n) = args.cameras {
+        scene.stages.set_cameras(n as usize)?;
+    }
     let name = file
         .file_stem()
         .map_or_else(|| "scene".to_owned(), |s| s.to_string_lossy().into_owned());

@@ -388,6 +388,8 @@ fn print_table(status: &Status, out: &mut impl Write) -> Result<()> {
             p.name,
             if p.robot_held && p.state == RowState::Healthy {
                 "held".to_owned()
+            } else if p.cameras_partial && p.state == RowState::Healthy {
+                "partial".to_owned()
             } else {
                 serde_json::to_value(p.state)?
                     .as_str()

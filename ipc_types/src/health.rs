@@ -32,9 +32,16 @@ pub mod warnings {
     /// The robot runs slower than commanded (a UR arm's speed slider or reduced mode);
     /// `Health::last_error` gives the factor.
     pub const ROBOT_SLOWED: u32 = 1 << 4;
+    /// The APF fuses fewer cameras than configured (the frames of some are stale or
+    /// missing); `Health::last_error` names the cameras in use and those left out.
+    pub const CAMERAS_PARTIAL: u32 = 1 << 5;
     /// Every known bit; any other bit is rejected by validation.
-    pub const ALL: u32 =
-        RT_PRIORITY_DENIED | MLOCK_DENIED | AFFINITY_DENIED | ROBOT_HELD | ROBOT_SLOWED;
+    pub const ALL: u32 = RT_PRIORITY_DENIED
+        | MLOCK_DENIED
+        | AFFINITY_DENIED
+        | ROBOT_HELD
+        | ROBOT_SLOWED
+        | CAMERAS_PARTIAL;
 }
 
 /// Lifecycle state of a process, stored as `u32` in [`Health::state`].

@@ -47,6 +47,50 @@ pub const CONFIG_LIVE: &str = "config/live";
 /// Prefix of the [`Health`] services, see [`health_service`].
 pub const HEALTH_PREFIX: &str = "health/";
 
+/// Most cameras a configuration may have (`[cameras.<name>]`).
+pub const MAX_CAMERAS: usize = 4;
+
+/// Longest camera name (`[cameras.<name>]`).
+pub const MAX_CAMERA_NAME_LEN: usize = 16;
+
+/// The frame services of one camera: its depth and colour frames and what its
+/// segmentation makes of them. The single camera of `[camera]` (name `""`) has the plain
+/// names ([`CAMERA_DEPTH`], …); camera `<name>` of `[cameras.<name>]` has
+/// `camera/<name>/depth`, `camera/<name>/color`, `scene/<name>/obstacles` and
+/// `scene/<name>/workpieces`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CameraServices {
+    /// Depth frames of the camera.
+    pub depth: String,
+    /// Colour frames of the camera.
+    pub color: String,
+    /// Obstacle-only depth of its segmentation.
+    pub obstacles: String,
+    /// Workpiece-only depth of its segmentation.
+    pub workpieces: String,
+}
+
+impl CameraServices {
+    /// The services of camera `name` (`""`: the single camera).
+    #[must_use]
+    pub fn of(name: &str) -> Self {
+        if name.is_empty() {
+            return Self {
+                depth: CAMERA_DEPTH.into(),
+                color: CAMERA_COLOR.into(),
+                obstacles: SCENE_OBSTACLES.into(),
+                workpieces: SCENE_WORKPIECES.into(),
+            };
+        }
+        Self {
+            depth: format!("camera/{name}/depth"),
+            color: format!("camera/{name}/color"),
+            obstacles: format!("scene/{name}/obstacles"),
+            workpieces: format!("scene/{name}/workpieces"),
+        }
+    }
+}
+
 /// The name of the [`Health`] service of process `process_name`: `health/<name>`.
 #[must_use]
 pub fn health_service(process_name: &str) -> String {

@@ -869,6 +869,7 @@ impl Daemon {
                     config_generation: h.map(|h| h.config_generation),
                     probe: h.map(|h| h.probe),
                     robot_held: h.is_some_and(|h| h.warnings & warnings::ROBOT_HELD != 0),
+                    cameras_partial: h.is_some_and(|h| h.warnings & warnings::CAMERAS_PARTIAL != 0),
                     last_failure_mono_ns: p.last_failure.map(nanos),
                     healthy_since_mono_ns: p.healthy_since.map(nanos),
                 }

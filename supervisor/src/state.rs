@@ -440,6 +440,10 @@ pub struct ProcessRow {
     /// its controller; `last_error` says why): the `ROBOT_HELD` warning of its heartbeat.
     #[serde(default)]
     pub robot_held: bool,
+    /// The APF fuses fewer cameras than configured (`last_error` names those in use):
+    /// the `CAMERAS_PARTIAL` warning of its heartbeat.
+    #[serde(default)]
+    pub cameras_partial: bool,
     /// `CLOCK_MONOTONIC` ns at which the supervisor last detected a failure.
     pub last_failure_mono_ns: Option<u64>,
     /// `CLOCK_MONOTONIC` ns at which the process last became healthy.

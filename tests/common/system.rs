@@ -111,8 +111,16 @@ pub fn recorder(prefix: &str, stop: Arc<AtomicBool>, frames: bool) -> JoinHandle
 
 /// A latest-joint-state reader of the instance (with its node).
 pub fn joint_reader(prefix: &str) -> (Node<ipc::Service>, LatestReader<JointState>) {
+    latest_reader(prefix, services::ROBOT_JOINT_STATE)
+}
+
+/// A latest-sample reader of the instance's message service `service` (with its node).
+pub fn latest_reader<T: services::Message>(
+    prefix: &str,
+    service: &str,
+) -> (Node<ipc::Service>, LatestReader<T>) {
     let node = node(prefix);
-    let reader =
-        LatestReader::new(&node, services::ROBOT_JOINT_STATE, Trust::Any).expect("joint states");
+    let reader = LatestReader::new(&node, service, Trust::Any)
+        .unwrap_or_else(|e| panic!("{service}: {e:?}"));
     (node, reader)
 }

@@ -47,4 +47,4 @@ pub use equations::{
     stop_risk,
 };
 pub use fusion::FusedField;
-pub use stage::{ApfStage, ApfStageBuildError, FrameStamp, StageStep};
+pub use stage::{ApfStage, ApfStageBuildError, FrameStamp, StageStep, MAX_CAMERAS};

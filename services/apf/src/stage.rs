@@ -1,17 +1,22 @@
-//! The apf stage: the controller plus the latest obstacle frame and its freshness.
+//! The apf stage: the controller plus every camera's latest obstacle frame and its
+//! freshness.
 //!
 //! What the apf process (and the lockstep scenario runner) drive: frames arrive at camera
 //! rate through [`ApfStage::update_frame`], steps run at the APF rate through
-//! [`ApfStage::step`]. A frame whose camera stamp is older than `apf.frame_timeout_ms`
-//! (or no frame at all) makes the scene unknown: the controller then limits speed instead
-//! of trusting old distances (fail safe, docs/safety.md).
+//! [`ApfStage::step`]. A camera whose latest frame is older than `apf.frame_timeout_ms`
+//! drops out of the fusion of the cameras' distances ([`FusedField`]); when no camera has
+//! a fresh frame (or none has sent one) the scene is unknown: the controller then limits
+//! speed instead of trusting old distances (fail safe, docs/safety.md).
 
-use dapf_depth_space::{Camera, DepthImage, DepthSpace, DepthSpaceError};
+use dapf_depth_space::{
+    Camera, DepthImage, DepthSpace, DepthSpaceError, DistanceQuery, PointDistance,
+};
 use dapf_kinematics::{BodyModel, Model};
 
 use crate::controller::{
     ApfBuildError, ApfController, ApfInput, ApfOutput, ApfStepError, DistanceField, Scene,
 };
+use crate::fusion::FusedField;
 use crate::ApfSection;
 
 /// The frame a step used, for tracing latency end to end.
@@ -29,18 +34,28 @@ pub struct FrameStamp {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[must_use]
 pub struct StageStep {
-    /// The frame whose distances the step used; `None` while the scene is unknown.
+    /// The newest frame whose distances the step used; `None` while the scene is unknown.
     pub frame: Option<FrameStamp>,
-    /// Age of the latest frame at the step (`t_ns − camera stamp`), ns; `None` before
-    /// the first frame.
+    /// Age of the newest frame of any camera at the step (`t_ns − camera stamp`), ns;
+    /// `None` before the first frame.
     pub frame_age_ns: Option<u64>,
+    /// The cameras whose frames the step used: bit `i` for camera `i`.
+    pub cameras_used: u32,
 }
 
-/// The controller, the depth space of the latest obstacle frame and its stamp.
-pub struct ApfStage {
-    controller: ApfController,
+/// Most cameras a stage fuses.
+pub const MAX_CAMERAS: usize = 4;
+
+/// One camera's depth space and the stamp of its latest frame.
+struct CameraSpace {
     space: DepthSpace,
     frame: Option<FrameStamp>,
+}
+
+/// The controller, the depth space of every camera's latest obstacle frame and its stamp.
+pub struct ApfStage {
+    controller: ApfController,
+    cameras: Vec<CameraSpace>,
 }
 
 /// Why a stage could not be built.
@@ -53,21 +68,61 @@ pub enum ApfStageBuildError {
     /// The depth space refused the image size.
     #[error(transparent)]
     DepthSpace(#[from] DepthSpaceError),
+    /// No camera, or more than [`MAX_CAMERAS`].
+    #[error("{0} cameras: a stage fuses 1 to {MAX_CAMERAS}")]
+    Cameras(usize),
+}
+
+/// A field that is never near (fills the unused slots of the fusion's fixed array).
+struct Nothing;
+
+impl DistanceField for Nothing {
+    fn distance(&self, _: &DistanceQuery) -> PointDistance {
+        PointDistance::none()
+    }
 }
 
 impl ApfStage {
-    /// A stage for `model` with control points on `body` and obstacle frames of
-    /// `width × height` (a frame of another size later re-allocates the depth space once).
+    /// A stage for `model` with control points on `body` and one camera of obstacle frames
+    /// of `width × height` (a frame of another size later re-allocates the depth space
+    /// once).
+    ///
+    /// # Errors
+    /// [`ApfStageBuildError`].
     pub fn new(
         model: Model,
         body: &BodyModel,
         width: u32,
         height: u32,
     ) -> Result<Self, ApfStageBuildError> {
+        Self::with_cameras(model, body, &[(width, height)])
+    }
+
+    /// A stage fusing the obstacle frames of several cameras, of the sizes `frames`
+    /// (`width × height` of camera `i`; 1 to [`MAX_CAMERAS`]).
+    ///
+    /// # Errors
+    /// [`ApfStageBuildError`].
+    pub fn with_cameras(
+        model: Model,
+        body: &BodyModel,
+        frames: &[(u32, u32)],
+    ) -> Result<Self, ApfStageBuildError> {
+        if frames.is_empty() || frames.len() > MAX_CAMERAS {
+            return Err(ApfStageBuildError::Cameras(frames.len()));
+        }
+        let cameras = frames
+            .iter()
+            .map(|&(w, h)| {
+                Ok(CameraSpace {
+                    space: DepthSpace::new(w, h)?,
+                    frame: None,
+                })
+            })
+            .collect::<Result<_, DepthSpaceError>>()?;
         Ok(Self {
             controller: ApfController::new(model, body)?,
-            space: DepthSpace::new(width, height)?,
-            frame: None,
+            cameras,
         })
     }
 
@@ -77,33 +132,60 @@ impl ApfStage {
         self.controller.model()
     }
 
-    /// The latest frame taken in, if any.
+    /// The number of cameras.
     #[must_use]
-    pub fn frame(&self) -> Option<FrameStamp> {
-        self.frame
+    pub fn cameras(&self) -> usize {
+        self.cameras.len()
     }
 
-    /// Takes in a new obstacle frame (preprocesses it for the distance queries, about
-    /// 0.4 ms for 640×480). On error the previous frame is dropped too, so the scene turns
-    /// unknown rather than keep distances that no longer match.
+    /// The latest frame taken in from `camera`, if any.
+    #[must_use]
+    pub fn frame(&self, camera: usize) -> Option<FrameStamp> {
+        self.cameras.get(camera).and_then(|c| c.frame)
+    }
+
+    /// Takes in a new obstacle frame of `camera` (preprocesses it for the distance
+    /// queries, about 0.4 ms for 640×480). On error that camera's previous frame is
+    /// dropped too, so it drops out of the fusion rather than keep distances that no
+    /// longer match.
+    ///
+    /// # Panics
+    /// When `camera` is not below [`Self::cameras`].
     pub fn update_frame(
         &mut self,
-        camera: &Camera,
+        camera: usize,
+        model: &Camera,
         image: &DepthImage<'_>,
         stamp: FrameStamp,
     ) -> Result<(), DepthSpaceError> {
-        self.frame = None;
+        let c = &mut self.cameras[camera];
+        c.frame = None;
         let (w, h) = (image.width(), image.height());
-        if self.space.width() != w || self.space.height() != h {
-            self.space = DepthSpace::new(w, h)?;
+        if c.space.width() != w || c.space.height() != h {
+            c.space = DepthSpace::new(w, h)?;
         }
-        self.space.update(camera, image)?;
-        self.frame = Some(stamp);
+        c.space.update(model, image)?;
+        c.frame = Some(stamp);
         Ok(())
     }
 
+    /// Forgets `camera`'s frame (one that could not be taken in): it drops out of the
+    /// fusion until its next frame.
+    ///
+    /// # Panics
+    /// When `camera` is not below [`Self::cameras`].
+    pub fn drop_frame(&mut self, camera: usize) {
+        self.cameras[camera].frame = None;
+    }
+
     /// One controller step at `t_ns` (the same clock as the camera stamps) on the latest
-    /// frame if it is fresh, else on an unknown scene.
+    /// frame of every camera that is fresh (at most `apf.frame_timeout_ms` old), fused
+    /// ([`FusedField`]: the largest lower bound); on an unknown scene when no camera is
+    /// fresh. One camera's frame is used as it is.
+    ///
+    /// The pivoting term and the closing speed differentiate over the stamp of the newest
+    /// fresh frame (not in the thesis, which has one camera: with several, the fused
+    /// distance changes whenever any camera's frame does).
     pub fn step(
         &mut self,
         params: &ApfSection,
@@ -112,21 +194,41 @@ impl ApfStage {
         dq: &[f64; 6],
         out: &mut ApfOutput,
     ) -> Result<StageStep, ApfStepError> {
-        let age = self.frame.map(|f| t_ns.saturating_sub(f.camera_stamp_ns));
         let timeout_ns = (params.frame_timeout_ms * 1e6) as u64;
-        let fresh = self.frame.filter(|_| age.is_some_and(|a| a <= timeout_ns));
-        let scene = match fresh {
-            Some(f) => Scene::Known {
-                field: &self.space as &dyn DistanceField,
+        let mut fields: [&dyn DistanceField; MAX_CAMERAS] = [&Nothing; MAX_CAMERAS];
+        let (mut n, mut used, mut newest, mut age) = (0, 0_u32, None::<FrameStamp>, None);
+        for (i, c) in self.cameras.iter().enumerate() {
+            let Some(f) = c.frame else { continue };
+            let a = t_ns.saturating_sub(f.camera_stamp_ns);
+            age = Some(age.map_or(a, |b: u64| b.min(a)));
+            if a > timeout_ns {
+                continue;
+            }
+            fields[n] = &c.space;
+            n += 1;
+            used |= 1 << i;
+            if newest.is_none_or(|b| f.camera_stamp_ns > b.camera_stamp_ns) {
+                newest = Some(f);
+            }
+        }
+        let fused = FusedField::new(&fields[..n]);
+        let scene = match (n, newest) {
+            (1, Some(f)) => Scene::Known {
+                field: fields[0],
                 frame_ns: f.camera_stamp_ns,
             },
-            None => Scene::Unknown,
+            (_, Some(f)) => Scene::Known {
+                field: &fused,
+                frame_ns: f.camera_stamp_ns,
+            },
+            (_, None) => Scene::Unknown,
         };
         self.controller
             .step(params, &ApfInput { t_ns, q, dq, scene }, out)?;
         Ok(StageStep {
-            frame: fresh,
+            frame: newest,
             frame_age_ns: age,
+            cameras_used: used,
         })
     }
 }

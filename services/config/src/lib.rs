@@ -362,7 +362,7 @@ impl Config {
                 ));
             }
             for section in &p.sections {
-                if !self.sections.contains_key(section) {
+                if self.section(section).is_none() {
                     return Err((key("sections"), format!("no [{section}] section")));
                 }
             }
@@ -490,6 +490,19 @@ impl Config {
         toml::to_string(&doc).unwrap_or_default()
     }
 
+    /// The stage section `name`: a top-level table (`camera`) or, dotted, a table inside
+    /// one (`cameras.left`: a process may read one camera of `[cameras.*]`, so that only a
+    /// change of that camera restarts it).
+    #[must_use]
+    pub fn section(&self, name: &str) -> Option<&Table> {
+        let mut parts = name.split('.');
+        let mut table = self.sections.get(parts.next()?)?;
+        for part in parts {
+            table = table.get(part)?.as_table()?;
+        }
+        Some(table)
+    }
+
     /// The value at a dotted key of the stage sections (`teststage.gain`).
     #[must_use]
     pub fn lookup(&self, dotted: &str) -> Option<&Value> {
@@ -535,9 +548,8 @@ impl Config {
                 continue;
             };
             let structural = changed.iter().any(|key| {
-                let section = key.split('.').next().unwrap_or_default();
-                let uses = spec.sections.iter().any(|s| s == section)
-                    || old.sections.iter().any(|s| s == section);
+                let uses = spec.sections.iter().any(|s| is_under(key, s))
+                    || old.sections.iter().any(|s| is_under(key, s));
                 uses && !(spec.live.contains(key) && old.live.contains(key))
             });
             if old != spec || structural {
@@ -552,6 +564,12 @@ impl Config {
             .collect();
         plan
     }
+}
+
+/// Whether the dotted `key` lies in the (possibly dotted) section `section`.
+fn is_under(key: &str, section: &str) -> bool {
+    key.strip_prefix(section)
+        .is_some_and(|rest| rest.is_empty() || rest.starts_with('.'))
 }
 
 /// Adds the dotted keys that differ between two tables (below `prefix`) to `out`.

@@ -46,14 +46,17 @@ pub struct ApfCycle {
     stage: ApfStage,
     params: ApfSection,
     out: ApfOutput,
-    /// The header of the last obstacle frame taken in.
-    frame: Option<SampleHeader>,
+    /// The header of the last obstacle frame taken in, per camera.
+    frames: Vec<Option<SampleHeader>>,
+    /// The cameras the last step used (bit `i`: camera `i`).
+    cameras_used: u32,
     seq: u64,
 }
 
 impl ApfCycle {
-    /// The stage of validated `params` for `model` with control points on `body`, sized for
-    /// obstacle frames of `width × height` (the camera's).
+    /// The stage of validated `params` for `model` with control points on `body`, fusing
+    /// the obstacle frames of the cameras of sizes `cameras` (`width × height` of camera
+    /// `i`, in the order of [`crate::cameras`]).
     ///
     /// # Errors
     /// [`ApfStageBuildError`].
@@ -61,16 +64,23 @@ impl ApfCycle {
         params: ApfSection,
         model: Model,
         body: &BodyModel,
-        width: u32,
-        height: u32,
+        cameras: &[(u32, u32)],
     ) -> Result<Self, ApfStageBuildError> {
         Ok(Self {
-            stage: ApfStage::new(model, body, width, height)?,
+            stage: ApfStage::with_cameras(model, body, cameras)?,
             params,
             out: ApfOutput::default(),
-            frame: None,
+            frames: vec![None; cameras.len()],
+            cameras_used: 0,
             seq: 0,
         })
+    }
+
+    /// The cameras the last step used: bit `i` for camera `i` (0 while the scene is
+    /// unknown).
+    #[must_use]
+    pub fn cameras_used(&self) -> u32 {
+        self.cameras_used
     }
 
     /// The parameters in use.
@@ -146,31 +156,42 @@ impl ApfCycle {
         Ok(state)
     }
 
-    /// Takes in the latest obstacle frame (header and pixels) if it is not the one taken in
-    /// last; `Ok(true)` when it was new. On error the scene turns unknown.
+    /// Takes in camera `index`'s latest obstacle frame (header and pixels) if it is not
+    /// the one taken in last; `Ok(true)` when it was new. On error that camera drops out
+    /// (the scene turns unknown when it was the only one).
     ///
     /// # Errors
     /// [`ApfCycleError`] for a frame that is not a camera image.
+    ///
+    /// # Panics
+    /// When `index` is not one of the cycle's cameras.
     pub fn take_frame(
         &mut self,
+        index: usize,
         frame: Option<(&FrameHeader, &[u16])>,
     ) -> Result<bool, ApfCycleError> {
         let Some((header, pixels)) = frame else {
             return Ok(false);
         };
-        if self.frame == Some(header.header) {
+        if self.frames[index] == Some(header.header) {
             return Ok(false);
         }
-        self.frame = Some(header.header);
-        let camera = camera_from_header(header)?;
-        let image = depth_image(header, pixels)?;
-        let stamp = FrameStamp {
-            seq: header.header.seq,
-            camera_stamp_ns: header.header.stamp_ns,
-            camera_seq: header.header.source_seq,
-        };
-        self.stage.update_frame(&camera, &image, stamp)?;
-        Ok(true)
+        self.frames[index] = Some(header.header);
+        let taken = camera_from_header(header)
+            .map_err(ApfCycleError::from)
+            .and_then(|camera| Ok((camera, depth_image(header, pixels)?)))
+            .and_then(|(camera, image)| {
+                let stamp = FrameStamp {
+                    seq: header.header.seq,
+                    camera_stamp_ns: header.header.stamp_ns,
+                    camera_seq: header.header.source_seq,
+                };
+                Ok(self.stage.update_frame(index, &camera, &image, stamp)?)
+            });
+        if taken.is_err() {
+            self.stage.drop_frame(index);
+        }
+        taken.map(|()| true)
     }
 
     /// One controller step at `now_ns` on the latest joint state: the command to send,
@@ -194,6 +215,7 @@ impl ApfCycle {
         let used = self
             .stage
             .step(&self.params, now_ns, &q, &dq, &mut self.out)?;
+        self.cameras_used = used.cameras_used;
         let source = match used.frame {
             Some(f) => SampleHeader {
                 seq: f.seq,

@@ -28,6 +28,7 @@
 
 mod apf;
 mod camera;
+mod cameras;
 mod driver;
 mod frame;
 mod robot;
@@ -36,6 +37,7 @@ mod segmentation;
 
 pub use apf::{ApfCycle, ApfCycleError, JOINT_STATE_TIMEOUT_NS};
 pub use camera::{CameraCycle, CameraFrame};
+pub use cameras::{camera, cameras, NamedCamera};
 pub use driver::{
     BackendFault, BackendHealth, BackendStatus, DriverCycle, DriverCycleBuildError,
     MAX_CONSECUTIVE_RETRIES,

@@ -1,16 +1,16 @@
-//! The schemas of the stage sections (`[camera]`, `[segmentation]`, `[apf]`, `[driver]`,
+//! The schemas of the stage sections (`[camera]`, `[cameras.*]`, `[segmentation]`, `[apf]`, `[driver]`,
 //! `[task]`, `[robot]`): each reads its section into the stage's own typed struct and
 //! runs the stage's own `validate`, so `dapf config check`, `dapf start` and `dapf reload`
 //! refuse exactly what the stage would (docs/safety.md, "What the configuration may say").
 
 use std::path::Path;
 
-use dapf_camera::CameraConfig;
 use dapf_config::schema::typed;
 use dapf_config::{SchemaError, SectionSchema, Sections};
 use dapf_driver::{DriverConfig, Task, TaskConfig};
 use dapf_segmentation::SegmentationConfig;
 
+use crate::cameras::cameras;
 use crate::robot::{load_body, load_model, RobotSection};
 
 fn stage<T>(
@@ -20,15 +20,6 @@ fn stage<T>(
 ) -> Result<T, SchemaError> {
     check(&value).map_err(|e| SchemaError::from_stage(section, &e))?;
     Ok(value)
-}
-
-fn camera(sections: &Sections) -> Result<CameraConfig, SchemaError> {
-    let camera: CameraConfig = typed(sections, "camera")?;
-    stage(
-        "camera",
-        |c: &CameraConfig| c.validate().map_err(|e| e.to_string()),
-        camera,
-    )
 }
 
 fn driver(sections: &Sections) -> Result<DriverConfig, SchemaError> {
@@ -47,11 +38,19 @@ fn robot(sections: &Sections, file: &Path) -> Result<dapf_kinematics::Model, Sch
     Ok(model)
 }
 
-/// `[camera]`: the camera process's section (no live keys: a change restarts it).
+/// `[camera]`: the single camera, or what the cameras of `[cameras.*]` share (no live
+/// keys: a change restarts the camera processes).
 pub const CAMERA: SectionSchema = SectionSchema {
     name: "camera",
     live: &[],
-    check: |sections, _| camera(sections).map(|_| ()),
+    check: |sections, _| cameras(sections).map(|_| ()),
+};
+
+/// `[cameras.<name>]`: several cameras, each over `[camera]` ([`crate::cameras`]).
+pub const CAMERAS: SectionSchema = SectionSchema {
+    name: "cameras",
+    live: &[],
+    check: |sections, _| cameras(sections).map(|_| ()),
 };
 
 /// `[segmentation]`.
@@ -74,14 +73,19 @@ pub const APF: SectionSchema = SectionSchema {
     check: |sections, _| {
         let apf = dapf_config::apf::check(sections)?;
         // A bad camera section is the camera schema's to report.
-        if let Ok(camera) = camera(sections) {
-            let period_ms = 1e3 / camera.rate_hz;
+        for camera in cameras(sections).unwrap_or_default() {
+            let period_ms = 1e3 / camera.config.rate_hz;
             if apf.frame_timeout_ms < period_ms {
+                let rate = if camera.name.is_empty() {
+                    "camera.rate_hz".to_owned()
+                } else {
+                    format!("the rate_hz of cameras.{}", camera.name)
+                };
                 return Err(SchemaError {
                     key: "apf.frame_timeout_ms".into(),
                     reason: format!(
                         "apf.frame_timeout_ms = {}: must be at least one camera period, \
-                         1000 / camera.rate_hz = {period_ms:.1} ms",
+                         1000 / {rate} = {period_ms:.1} ms",
                         apf.frame_timeout_ms
                     ),
                 });
@@ -136,4 +140,13 @@ pub const RECORDER: SectionSchema = SectionSchema {
 };
 
 /// Every stage section of the pipeline.
-pub const SCHEMAS: [SectionSchema; 7] = [CAMERA, SEGMENTATION, APF, DRIVER, TASK, ROBOT, RECORDER];
+pub const SCHEMAS: [SectionSchema; 8] = [
+    CAMERA,
+    CAMERAS,
+    SEGMENTATION,
+    APF,
+    DRIVER,
+    TASK,
+    ROBOT,
+    RECORDER,
+];

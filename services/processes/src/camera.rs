@@ -1,6 +1,7 @@
-//! The camera process (`dapf-camera`): [`dapf_pipeline::CameraCycle`] at `camera.rate_hz`,
-//! rendering (simulation) or reading (replay) one depth + colour frame straight into
-//! loaned `camera/depth` and `camera/color` shared-memory samples, the robot drawn at the
+//! The camera process (`dapf-camera [--camera <name>]`): [`dapf_pipeline::CameraCycle`] at
+//! `camera.rate_hz`, rendering (simulation) or reading (replay) one depth + colour frame
+//! straight into loaned `camera/depth` and `camera/color` shared-memory samples (camera
+//! `<name>` of `[cameras.*]`: `camera/<name>/depth`, `camera/<name>/color`), the robot drawn at the
 //! latest `robot/joint_state`. Frame `seq` shows the scene at `t = (seq − 1) / rate_hz`,
 //! stamped with the cycle's start (the exposure time); the health probe is `t`, s. The
 //! heartbeat's frames are the frames sent.
@@ -11,8 +12,8 @@
 //! `replay/joint_state` (the robot the frames show). When the file ends it sends nothing
 //! more and says so in its heartbeat (the APF then finds the scene unknown).
 
-use dapf_camera::{CameraConfig, SourceKind};
-use dapf_ipc_types::{services, FrameHeader, JointState};
+use dapf_camera::SourceKind;
+use dapf_ipc_types::{FrameHeader, JointState};
 use dapf_pipeline::{period_ns, CameraCycle};
 use dapf_runtime::{Cycle, Deadline, LatestReader, Runtime, RuntimeOptions, Stage, StageError};
 use iceoryx2::port::publisher::Publisher;
@@ -106,12 +107,15 @@ impl Stage for CameraProcess {
 }
 
 impl CameraProcess {
-    /// The shell of `runtime`'s configuration (`[camera]`, `[robot]`), its ports open.
+    /// The shell of `runtime`'s configuration (its camera: `[camera]`, or `camera` named: `[cameras.<camera>]`
+    /// over `[camera]`; `[robot]`), its ports open.
     ///
     /// # Errors
     /// [`ProcessError`] naming the section or port that failed.
-    pub fn new(runtime: &Runtime) -> Result<Self, ProcessError> {
-        let mut cfg: CameraConfig = runtime.section("camera")?;
+    pub fn new(runtime: &Runtime, camera: &str) -> Result<Self, ProcessError> {
+        let own = crate::camera_named(runtime, camera)?;
+        let services = own.services();
+        let mut cfg = own.config;
         // Relative replay paths are relative to the configuration file.
         if let Some(file) = crate::config_file() {
             for path in [&mut cfg.replay.dir, &mut cfg.mcap.file] {
@@ -125,13 +129,13 @@ impl CameraProcess {
         Ok(Self {
             rate_hz: cfg.rate_hz,
             cycle: CameraCycle::new(&cfg, &model, &body).map_err(config_err("camera"))?,
-            depth: runtime.frame_publisher(services::CAMERA_DEPTH, cfg.width, cfg.height)?,
-            color: runtime.frame_publisher(services::CAMERA_COLOR, cfg.width, cfg.height)?,
-            joints: runtime.reader(services::ROBOT_JOINT_STATE)?,
+            depth: runtime.frame_publisher(&services.depth, cfg.width, cfg.height)?,
+            color: runtime.frame_publisher(&services.color, cfg.width, cfg.height)?,
+            joints: runtime.reader(dapf_ipc_types::services::ROBOT_JOINT_STATE)?,
             rejected: 0,
             replay: if cfg.source == SourceKind::Mcap {
                 Some((
-                    runtime.publisher(services::REPLAY_JOINT_STATE)?,
+                    runtime.publisher(dapf_ipc_types::services::REPLAY_JOINT_STATE)?,
                     Vec::with_capacity(1024),
                 ))
             } else {
@@ -147,7 +151,7 @@ impl CameraProcess {
 /// [`ProcessError`] naming what failed at start-up or in the loop.
 pub fn main() -> Result<(), ProcessError> {
     let mut runtime = Runtime::new(RuntimeOptions::from_env()?)?;
-    let mut process = CameraProcess::new(&runtime)?;
+    let mut process = CameraProcess::new(&runtime, &crate::camera_arg()?)?;
     runtime.run(&mut process)?;
     Ok(())
 }

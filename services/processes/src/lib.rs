@@ -20,7 +20,7 @@ use std::path::Path;
 
 use dapf_config::stage::overlay_live;
 use dapf_kinematics::{BodyModel, Model};
-use dapf_pipeline::{load_body, load_model, RobotError, RobotSection};
+use dapf_pipeline::{load_body, load_model, NamedCamera, RobotError, RobotSection};
 use dapf_runtime::{env, RunError, Runtime, RuntimeInitError, StageError};
 use serde::de::DeserializeOwned;
 use serde::Serialize;
@@ -49,6 +49,9 @@ pub enum ProcessError {
     /// The driver could not be built (`[task]`, the backend, `[driver]`).
     #[error(transparent)]
     Driver(#[from] dapf_pipeline::DriverCycleBuildError),
+    /// The cameras of `[camera]` / `[cameras.*]`, or the `--camera` argument, are wrong.
+    #[error("{0}")]
+    Cameras(dapf_config::SchemaError),
     /// The hardware backend failed at shutdown.
     #[error("driver backend: {0}")]
     Backend(#[from] dapf_driver::BackendError),
@@ -88,6 +91,51 @@ pub fn robot(runtime: &Runtime) -> Result<(Model, BodyModel), ProcessError> {
     let model = load_model(&section, file.as_deref().map(Path::new))?;
     let body = load_body(&section, &model, file.as_deref().map(Path::new))?;
     Ok((model, body))
+}
+
+/// Every camera of the configuration ([`dapf_pipeline::cameras`]).
+///
+/// # Errors
+/// [`ProcessError::Cameras`] naming the key.
+pub fn cameras(runtime: &Runtime) -> Result<Vec<NamedCamera>, ProcessError> {
+    let sections = runtime
+        .config()
+        .map(|c| c.sections.clone())
+        .unwrap_or_default();
+    dapf_pipeline::cameras(&sections).map_err(ProcessError::Cameras)
+}
+
+/// The camera a camera or segmentation process serves, from its command line: none (the
+/// single camera of `[camera]`, `""`) or `--camera <name>` (of `[cameras.*]`).
+///
+/// # Errors
+/// [`ProcessError::Cameras`] for other arguments.
+pub fn camera_arg() -> Result<String, ProcessError> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    match args.as_slice() {
+        [] => Ok(String::new()),
+        [flag, name] if flag == "--camera" => Ok(name.clone()),
+        _ => Err(ProcessError::Cameras(dapf_config::SchemaError {
+            key: "args".into(),
+            reason: format!(
+                "\"{}\": the arguments are none (the camera of [camera]) or --camera <name> \
+                 (one of [cameras.*])",
+                args.join(" ")
+            ),
+        })),
+    }
+}
+
+/// Camera `name` of the configuration (`""`: the single camera of `[camera]`).
+///
+/// # Errors
+/// [`ProcessError::Cameras`] for a name the configuration lacks, or a bad camera.
+fn camera_named(runtime: &Runtime, name: &str) -> Result<NamedCamera, ProcessError> {
+    let sections = runtime
+        .config()
+        .map(|c| c.sections.clone())
+        .unwrap_or_default();
+    dapf_pipeline::camera(&sections, name).map_err(ProcessError::Cameras)
 }
 
 /// `current` with the live keys of `[section]` from a `config/live` document laid over it,

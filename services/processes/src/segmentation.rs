@@ -1,6 +1,8 @@
-//! The segmentation process (`dapf-segmentation`).
+//! The segmentation process (`dapf-segmentation [--camera <name>]`).
 //!
-//! Polls `camera/depth` and `camera/color` every [`POLL_PERIOD_NS`]; each camera frame
+//! Polls `camera/depth` and `camera/color` (camera `<name>`: `camera/<name>/depth`, …,
+//! writing `scene/<name>/obstacles` and `scene/<name>/workpieces`) every
+//! [`POLL_PERIOD_NS`]; each camera frame
 //! [`dapf_pipeline::SegmentationCycle::ready`] accepts (new, with its colour frame when
 //! the mode needs one, a joint state to filter the robot by: the newest at or before the
 //! frame's exposure, from every `robot/joint_state` kept for 128 ms, or from the camera's
@@ -14,7 +16,6 @@
 //! ([`Deadline::PerFrame`]): a poll that finds no new frame is only a poll, and a frame is
 //! late when segmenting it takes longer than one camera frame period.
 
-use dapf_camera::CameraConfig;
 use dapf_camera::SourceKind;
 use dapf_ipc_types::{services, FrameHeader, JointState};
 use dapf_pipeline::{period_ns, JointHistory, SegmentationCycle};
@@ -127,22 +128,24 @@ impl Stage for SegmentationProcess {
 }
 
 impl SegmentationProcess {
-    /// The shell of `runtime`'s configuration (`[segmentation]`, `[camera]`, `[robot]`),
-    /// its ports open.
+    /// The shell of `runtime`'s configuration (`[segmentation]`, its camera — `[camera]`,
+    /// or `camera` named: `[cameras.<camera>]` over it — and `[robot]`), its ports
+    /// open.
     ///
     /// # Errors
     /// [`ProcessError`] naming the section or port that failed.
-    pub fn new(runtime: &Runtime) -> Result<Self, ProcessError> {
+    pub fn new(runtime: &Runtime, camera: &str) -> Result<Self, ProcessError> {
         let config: SegmentationConfig = runtime.section("segmentation")?;
         config.validate().map_err(config_err("segmentation"))?;
-        let camera: CameraConfig = runtime.section("camera")?;
-        camera.validate().map_err(config_err("camera"))?;
+        let own = crate::camera_named(runtime, camera)?;
+        let names = own.services();
+        let camera = own.config;
         let (model, body) = robot(runtime)?;
         Ok(Self {
             cycle: SegmentationCycle::new(&config, &camera, &model, &body)
                 .map_err(config_err("segmentation"))?,
-            depth: runtime.frame_reader(services::CAMERA_DEPTH)?,
-            color: runtime.frame_reader(services::CAMERA_COLOR)?,
+            depth: runtime.frame_reader(&names.depth)?,
+            color: runtime.frame_reader(&names.color)?,
             // A replay's frames show the recorded robot, which its camera publishes.
             joints: runtime.queue_reader(if camera.source == SourceKind::Mcap {
                 services::REPLAY_JOINT_STATE
@@ -150,16 +153,8 @@ impl SegmentationProcess {
                 services::ROBOT_JOINT_STATE
             })?,
             history: JointHistory::default(),
-            obstacles: runtime.frame_publisher(
-                services::SCENE_OBSTACLES,
-                camera.width,
-                camera.height,
-            )?,
-            workpieces: runtime.frame_publisher(
-                services::SCENE_WORKPIECES,
-                camera.width,
-                camera.height,
-            )?,
+            obstacles: runtime.frame_publisher(&names.obstacles, camera.width, camera.height)?,
+            workpieces: runtime.frame_publisher(&names.workpieces, camera.width, camera.height)?,
             rejected: 0,
             frame_period_ns: period_ns(camera.rate_hz),
         })
@@ -172,7 +167,7 @@ impl SegmentationProcess {
 /// [`ProcessError`] naming what failed at start-up or in the loop.
 pub fn main() -> Result<(), ProcessError> {
     let mut runtime = Runtime::new(RuntimeOptions::from_env()?)?;
-    let mut process = SegmentationProcess::new(&runtime)?;
+    let mut process = SegmentationProcess::new(&runtime, &crate::camera_arg()?)?;
     runtime.run(&mut process)?;
     Ok(())
 }

@@ -95,8 +95,8 @@ fn shells(spec: &RunSpec, prefix: &str) -> Vec<Row> {
     let mut rt_segmentation = runtime("segmentation", prefix, &config);
     let mut driver = DriverProcess::new(&rt_driver).unwrap();
     let mut apf = ApfProcess::new(&rt_apf).unwrap();
-    let mut camera = CameraProcess::new(&rt_camera).unwrap();
-    let mut segmentation = SegmentationProcess::new(&rt_segmentation).unwrap();
+    let mut camera = CameraProcess::new(&rt_camera, "").unwrap();
+    let mut segmentation = SegmentationProcess::new(&rt_segmentation, "").unwrap();
 
     let s = &spec.stages;
     let (drv, apf_period, cam) = (

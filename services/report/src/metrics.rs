@@ -215,6 +215,11 @@ pub struct Metrics {
     /// Largest distance of the TCP from the reference TCP (`|tcp − tcp_ref|`), m.
     #[serde(serialize_with = "ser_f64")]
     pub tcp_max_displacement_m: f64,
+    /// Per joint, the time the APF blocked one of its directions (its speed limit on that
+    /// side 0, eq. 5.7–5.8: a control point at the stop distance or in the dark of an
+    /// occlusion), s.
+    #[serde(serialize_with = "ser_f64_array")]
+    pub blocked_s: [f64; N],
     /// `|tcp − tcp_ref|` in the last sample, m (`NaN`, serialised null, without samples).
     #[serde(serialize_with = "ser_f64")]
     pub final_tcp_error_m: f64,
@@ -265,6 +270,7 @@ impl Metrics {
         let mut time_lost_s = 0.0f64;
         let (mut tail, mut rising, mut last_speed) = ([false; N], [false; N], [0.0; N]);
         let mut tcp_max_displacement_m = 0.0f64;
+        let mut blocked = [0_u64; N];
         let mut final_tcp_error_m = f64::NAN;
         let mut joint_limit_violations = 0u64;
         let mut min_abs = [f64::INFINITY; 4];
@@ -336,6 +342,9 @@ impl Metrics {
             if s.separation_m < thresholds.safety_distance_m {
                 below_safety += 1;
             }
+            for (b, (lo, hi)) in blocked.iter_mut().zip(s.dq_min.iter().zip(&s.dq_max)) {
+                *b += u64::from(*lo >= 0.0 || *hi <= 0.0);
+            }
             if (0..N).any(|j| !(meta.q_min[j]..=meta.q_max[j]).contains(&s.q[j])) {
                 joint_limit_violations += 1;
             }
@@ -405,6 +414,7 @@ impl Metrics {
             task_time_rearm_s,
             loops_completed,
             tcp_max_displacement_m,
+            blocked_s: blocked.map(|b| b as f64 * period_s),
             final_tcp_error_m,
             tracking_error_mean_rad: err_sum.map(|s| s / n),
             tracking_error_max_rad: err_max,
@@ -556,6 +566,8 @@ pub(crate) mod tests {
             q_ref: [0.0; N],
             dq_cmd: [0.0; N],
             dq_rep: [0.0; N],
+            dq_min: [-1.0; N],
+            dq_max: [1.0; N],
             tcp: [0.5, 0.2, 0.4],
             tcp_ref: [0.5, 0.2, 0.4],
             obstacle: None,

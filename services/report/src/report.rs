@@ -290,6 +290,9 @@ fn fold(runs: &[&Metrics]) -> Option<Metrics> {
         lost_s += r.time_lost_per_repulsion_s.unwrap_or(0.0) * r.repulsion_events as f64;
         m.repulsion_events += r.repulsion_events;
         m.tcp_max_displacement_m = m.tcp_max_displacement_m.max(r.tcp_max_displacement_m);
+        for (a, b) in m.blocked_s.iter_mut().zip(r.blocked_s) {
+            *a += b;
+        }
         m.final_tcp_error_m = m.final_tcp_error_m.max(r.final_tcp_error_m);
         m.joint_limit_violations += r.joint_limit_violations;
         m.min_abs_det_j_tcp = m.min_abs_det_j_tcp.min(r.min_abs_det_j_tcp);

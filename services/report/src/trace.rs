@@ -77,6 +77,13 @@ pub struct Sample {
     pub dq_cmd: [f64; N],
     /// Repulsive joint velocity of the APF, rad/s.
     pub dq_rep: [f64; N],
+    /// The APF's lower joint-speed limits, rad/s (eq. 5.7–5.8; 0 blocks the joint's
+    /// negative direction).
+    #[serde(default)]
+    pub dq_min: [f64; N],
+    /// The APF's upper joint-speed limits, rad/s (0 blocks the positive direction).
+    #[serde(default)]
+    pub dq_max: [f64; N],
     /// TCP position in the base frame, m.
     pub tcp: [f64; 3],
     /// Reference TCP position (forward kinematics of `q_ref`), m.

@@ -509,7 +509,7 @@ impl Runtime {
         let table = self
             .config
             .as_ref()
-            .and_then(|c| c.sections.get(section))
+            .and_then(|c| c.section(section))
             .cloned()
             .unwrap_or_default();
         table

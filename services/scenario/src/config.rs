@@ -10,7 +10,7 @@ use dapf_apf::ApfSection;
 use dapf_camera::{CameraConfig, SourceKind};
 use dapf_config::{SchemaError, SectionSchema};
 use dapf_driver::{DriverConfig, TaskConfig};
-use dapf_pipeline::RobotSection;
+use dapf_pipeline::{NamedCamera, RobotSection};
 use dapf_report::Thresholds;
 use dapf_segmentation::SegmentationConfig;
 use serde::de::DeserializeOwned;
@@ -32,9 +32,9 @@ pub const SCENARIO_SCHEMA: SectionSchema = SectionSchema {
 /// The schema of every section of a dapf configuration file: the pipeline's stages and
 /// `[scenario]`. What `dapf config check`, `dapf start`, `dapf reload` and `dapf scenario`
 /// check a file with.
-pub const SCHEMAS: [SectionSchema; 8] = {
-    let [a, b, c, d, e, f, g] = dapf_pipeline::schema::SCHEMAS;
-    [a, b, c, d, e, f, g, SCENARIO_SCHEMA]
+pub const SCHEMAS: [SectionSchema; 9] = {
+    let [a, b, c, d, e, f, g, h] = dapf_pipeline::schema::SCHEMAS;
+    [a, b, c, d, e, f, g, h, SCENARIO_SCHEMA]
 };
 
 /// Largest `scenario.perception_delay_frames`.
@@ -225,13 +225,35 @@ pub enum ScenarioConfigError {
     Invalid(String),
 }
 
+/// Most cameras of a scenario run.
+pub const MAX_SCENARIO_CAMERAS: usize = 4;
+
+/// `camera` turned a quarter turn (counter-clockwise) about the robot base's z axis: the
+/// robot seen from its side (the second camera, `side`, of `config/two-cameras.toml`).
+/// From there the gap between the arm and an operator in front of it, which the first
+/// camera cannot see, is in view; a camera opposite the first would look at the operator
+/// through the robot (docs/cameras.md).
+#[must_use]
+pub fn side_camera(camera: &CameraConfig) -> CameraConfig {
+    let mut c = camera.clone();
+    let [x, y, z] = camera.position;
+    c.position = [-y, x, z];
+    let r = camera.rotation;
+    c.rotation = [r[1].map(|v| -v), r[0], r[2]];
+    c
+}
+
 /// Every section a run needs, typed.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StageConfigs {
     /// `[robot]` (a relative URDF path is already resolved against the file).
     pub robot: RobotSection,
-    /// `[camera]`: the simulated scene (must be `source = "sim"`).
+    /// `[camera]` (or the first of `[cameras.*]`): the first camera and the simulated scene
+    /// every camera renders (must be `source = "sim"`).
     pub camera: CameraConfig,
+    /// The other cameras of `[cameras.*]`, in name order (`dapf scenario --cameras`):
+    /// each renders the first camera's scene ([`StageConfigs::camera_views`]).
+    pub other_cameras: Vec<NamedCamera>,
     /// `[segmentation]`.
     pub segmentation: SegmentationConfig,
     /// `[apf]`.
@@ -282,9 +304,23 @@ impl StageConfigs {
     /// # Errors
     /// [`ScenarioConfigError::Section`] when a section does not fit its schema.
     pub fn from_config(cfg: &dapf_config::Config) -> Result<Self, ScenarioConfigError> {
+        // `[cameras.*]` are laid over `[camera]` (and checked) by the pipeline's reading.
+        let cameras = match cfg.sections.contains_key("cameras") {
+            true => Some(dapf_pipeline::cameras(&cfg.sections).map_err(|e| {
+                ScenarioConfigError::Section {
+                    section: "cameras",
+                    reason: e.to_string(),
+                }
+            })?),
+            false => None,
+        };
         Ok(Self {
             robot: section(cfg, "robot")?,
-            camera: section(cfg, "camera")?,
+            camera: match &cameras {
+                Some(c) => c[0].config.clone(),
+                None => section(cfg, "camera")?,
+            },
+            other_cameras: cameras.map(|c| c[1..].to_vec()).unwrap_or_default(),
             segmentation: section(cfg, "segmentation")?,
             apf: section(cfg, "apf")?,
             driver: section(cfg, "driver")?,
@@ -296,6 +332,51 @@ impl StageConfigs {
         })
     }
 
+    /// The configuration of every camera a run renders: the first, then each of
+    /// [`StageConfigs::other_cameras`] with its own pose, intrinsics, rate and noise model
+    /// but the first camera's scene — its operator, static objects and robot drawing —
+    /// which the scenarios lay out, and noise seed `camera.noise.seed + i` for camera `i`.
+    #[must_use]
+    pub fn camera_views(&self) -> Vec<CameraConfig> {
+        let mut views = vec![self.camera.clone()];
+        for (i, other) in self.other_cameras.iter().enumerate() {
+            let mut c = other.config.clone();
+            c.operator = self.camera.operator.clone();
+            c.objects = self.camera.objects.clone();
+            c.robot = self.camera.robot.clone();
+            c.noise.seed = self.camera.noise.seed.wrapping_add(i as u64 + 1);
+            views.push(c);
+        }
+        views
+    }
+
+    /// Keeps the first `n` cameras (1 to [`MAX_SCENARIO_CAMERAS`]); with one camera
+    /// configured and `n = 2`, adds [`side_camera`] of the first (the second camera of
+    /// `config/two-cameras.toml`).
+    ///
+    /// # Errors
+    /// [`ScenarioConfigError::Invalid`] for `n` outside the range, or more cameras than
+    /// the file has beyond the one [`side_camera`] adds.
+    pub fn set_cameras(&mut self, n: usize) -> Result<(), ScenarioConfigError> {
+        let have = 1 + self.other_cameras.len();
+        if !(1..=MAX_SCENARIO_CAMERAS).contains(&n) || n > have.max(2) {
+            return Err(ScenarioConfigError::Invalid(format!(
+                "--cameras {n}: allowed 1 to {}, this configuration has {have} camera{} \
+                 (dapf adds a second one at the robot's side)",
+                have.clamp(2, MAX_SCENARIO_CAMERAS),
+                if have == 1 { "" } else { "s" }
+            )));
+        }
+        if n == 2 && have == 1 {
+            self.other_cameras.push(NamedCamera {
+                name: "side".into(),
+                config: side_camera(&self.camera),
+            });
+        }
+        self.other_cameras.truncate(n - 1);
+        Ok(())
+    }
+
     /// Checks every section with its stage's `validate` (the task's IK and the robot
     /// model are checked when a run is built).
     ///
@@ -304,10 +385,15 @@ impl StageConfigs {
     pub fn validate(&self) -> Result<(), ScenarioConfigError> {
         let invalid = |e: &dyn std::fmt::Display| ScenarioConfigError::Invalid(e.to_string());
         self.camera.validate().map_err(|e| invalid(&e))?;
-        let source = match self.camera.source {
-            SourceKind::Sim => None,
-            SourceKind::Replay => Some("replay"),
-            SourceKind::Mcap => Some("mcap"),
+        for c in &self.other_cameras {
+            c.config.validate().map_err(|e| invalid(&e))?;
+        }
+        let sources =
+            std::iter::once(&self.camera).chain(self.other_cameras.iter().map(|c| &c.config));
+        let source = match sources.map(|c| c.source).find(|s| *s != SourceKind::Sim) {
+            None | Some(SourceKind::Sim) => None,
+            Some(SourceKind::Replay) => Some("replay"),
+            Some(SourceKind::Mcap) => Some("mcap"),
         };
         if let Some(source) = source {
             return Err(ScenarioConfigError::Invalid(format!(

@@ -131,3 +131,19 @@ pub fn approach_margin(
     }
     margin
 }
+
+/// The share of capsule `cap`'s axis (sampled every 1 cm) that a sphere of radius `r` at
+/// `centre` hides from a camera at `eye`: the ray from the eye to the axis point passes
+/// within `r` of the centre, the sphere in front of the point.
+#[must_use]
+pub fn shadowed_share(cap: &BodyCapsule, eye: &Vector3<f64>, centre: &Vector3<f64>, r: f64) -> f64 {
+    let n = ((cap.b - cap.a).norm() / 0.01).ceil().max(1.0) as usize;
+    let hidden = (0..=n)
+        .filter(|&j| {
+            let s = cap.a + (cap.b - cap.a) * (j as f64 / n as f64);
+            (centre - eye).norm() < (s - eye).norm()
+                && (centre - closest_on_segment(centre, eye, &s)).norm() < r
+        })
+        .count();
+    hidden as f64 / (n + 1) as f64
+}

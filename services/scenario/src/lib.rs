@@ -33,8 +33,8 @@ pub mod runner;
 pub mod scenarios;
 
 pub use config::{
-    RunSection, ScenarioConfigError, ScenarioSection, SceneFile, StageConfigs,
-    MAX_PERCEPTION_DELAY_FRAMES, SCENARIO_SCHEMA, SCHEMAS,
+    side_camera, RunSection, ScenarioConfigError, ScenarioSection, SceneFile, StageConfigs,
+    MAX_PERCEPTION_DELAY_FRAMES, MAX_SCENARIO_CAMERAS, SCENARIO_SCHEMA, SCHEMAS,
 };
 pub use runner::{robot_body, RunSpec, Runner, RunnerBuildError, RunnerStepError, START_NS};
 pub use scenarios::{Options, ScenarioBuildError, Scenarios, SCENARIOS};

@@ -10,10 +10,11 @@
 //!    `ApfCommand`, stamped `t_ns`;
 //! 3. [`DriverCycle::control`] with the latest command.
 //!
-//! Then every camera period (`camera.rate_hz`) that has come due: [`CameraCycle::step`]
+//! Then, camera by camera (`[camera]`, or each of `[cameras.*]` — `dapf scenario
+//! --cameras`), every camera period (its `rate_hz`) that has come due: [`CameraCycle::step`]
 //! with the latest joint state, [`SegmentationCycle::ready`] and
 //! [`SegmentationCycle::step`] on that frame, and, `scenario.perception_delay_frames`
-//! camera periods later, [`ApfCycle::take_frame`] of the segmented frame. Frames pass
+//! camera periods later, [`ApfCycle::take_frame`] of the segmented frame for that camera. Frames pass
 //! as the processes send them (the same [`FrameHeader`]s and pixels), so the APF sees
 //! exactly what it would see over iceoryx2.
 //!
@@ -100,6 +101,20 @@ pub enum RunnerStepError {
     },
 }
 
+/// One camera of the run: its camera and segmentation cycles (a camera process and a
+/// segmentation process of the live system), its buffers and the frames in flight.
+struct View {
+    camera: CameraCycle,
+    segmentation: SegmentationCycle,
+    period_ns: u64,
+    /// Frames taken so far.
+    frame_index: u64,
+    depth: Vec<u16>,
+    color: Vec<u8>,
+    workpieces: Vec<u16>,
+    delayed: Vec<ObstacleFrame>,
+}
+
 /// A frame between the segmentation and the APF (`scene/obstacles`): header and obstacle
 /// depth; `None` when the segmentation produced nothing for that camera frame.
 struct ObstacleFrame {
@@ -116,22 +131,16 @@ pub struct Runner {
     // Periods and clock.
     driver_period_ns: u64,
     apf_period_ns: u64,
-    camera_period_ns: u64,
     dt_s: f64,
     next_apf_ns: u64,
-    frame_index: u64,
     // Stage cycles.
     driver: DriverCycle<SimBackend>,
     apf: ApfCycle,
-    camera: CameraCycle,
-    segmentation: SegmentationCycle,
-    // In-memory "services": the latest sample of each, the frames in flight.
+    /// Every camera with its segmentation and frames in flight.
+    views: Vec<View>,
+    // In-memory "services": the latest sample of each.
     command: Option<ApfCommand>,
     joint_state: Option<JointState>,
-    depth: Vec<u16>,
-    color: Vec<u8>,
-    workpieces: Vec<u16>,
-    delayed: Vec<ObstacleFrame>,
     // Ground truth.
     model: Model,
     ws: Workspace,
@@ -193,24 +202,37 @@ impl Runner {
             SimBackend::new(&s.driver.sim, s.task.home).map_err(|e| stage_err("driver.sim")(&e))?;
         let driver = DriverCycle::new(s.driver.clone(), &s.task, &model, backend)
             .map_err(|e| stage_err("driver")(&e))?;
-        let (w, h) = (s.camera.width, s.camera.height);
-        let apf = ApfCycle::new(s.apf.clone(), model.clone(), &body, w, h)
+        let cameras = s.camera_views();
+        let sizes: Vec<(u32, u32)> = cameras.iter().map(|c| (c.width, c.height)).collect();
+        let apf = ApfCycle::new(s.apf.clone(), model.clone(), &body, &sizes)
             .map_err(|e| stage_err("apf")(&e))?;
-        let camera =
-            CameraCycle::new(&s.camera, &model, &body).map_err(|e| stage_err("camera")(&e))?;
-        let segmentation = SegmentationCycle::new(&s.segmentation, &s.camera, &model, &body)
-            .map_err(|e| stage_err("segmentation")(&e))?;
+        let delay = s.scenario.perception_delay_frames as usize;
+        let views = cameras
+            .iter()
+            .map(|c| {
+                let pixels = c.pixels();
+                Ok(View {
+                    camera: CameraCycle::new(c, &model, &body)
+                        .map_err(|e| stage_err("camera")(&e))?,
+                    segmentation: SegmentationCycle::new(&s.segmentation, c, &model, &body)
+                        .map_err(|e| stage_err("segmentation")(&e))?,
+                    period_ns: period_ns(c.rate_hz),
+                    frame_index: 0,
+                    depth: vec![0; pixels],
+                    color: vec![0; 3 * pixels],
+                    workpieces: vec![0; pixels],
+                    delayed: (0..=delay)
+                        .map(|_| ObstacleFrame {
+                            header: None,
+                            depth: vec![0; pixels],
+                        })
+                        .collect(),
+                })
+            })
+            .collect::<Result<Vec<_>, RunnerBuildError>>()?;
         let truth_operator =
             Operator::new(&s.camera.operator).map_err(|e| stage_err("camera")(&e))?;
         let decoupled = DecoupledModel::new(&model).map_err(|e| stage_err("robot")(&e))?;
-        let pixels = s.camera.pixels();
-        let delay = s.scenario.perception_delay_frames as usize;
-        let delayed = (0..=delay)
-            .map(|_| ObstacleFrame {
-                header: None,
-                depth: vec![0; pixels],
-            })
-            .collect();
         let driver_period_ns = period_ns(s.driver.rate_hz);
         let cycles = (spec.duration_s * 1e9 / driver_period_ns as f64).round() as u64;
         let limits = driver.task().joint_limits();
@@ -245,20 +267,13 @@ impl Runner {
             cycle: 0,
             driver_period_ns,
             apf_period_ns: period_ns(s.apf.rate_hz),
-            camera_period_ns: period_ns(s.camera.rate_hz),
             dt_s: 1.0 / s.driver.rate_hz,
             next_apf_ns: START_NS,
-            frame_index: 0,
             driver,
             apf,
-            camera,
-            segmentation,
+            views,
             command: None,
             joint_state: None,
-            depth: vec![0; pixels],
-            color: vec![0; 3 * pixels],
-            workpieces: vec![0; pixels],
-            delayed,
             ws: Workspace::new(&model),
             ws_ref: Workspace::new(&model),
             body_points: Vec::new(),
@@ -306,16 +321,17 @@ impl Runner {
     /// The first [`RunnerStepError`]; the trace up to it is lost.
     pub fn run(mut self, mut progress: impl FnMut(u64)) -> Result<Trace, RunnerStepError> {
         while self.cycle < self.cycles {
-            let frames = self.frame_index;
+            let frames = self.views[0].frame_index;
             self.step()?;
-            if self.frame_index != frames {
+            if self.views[0].frame_index != frames {
                 progress(self.cycle);
             }
         }
         Ok(self.trace)
     }
 
-    /// One driver cycle (and the camera frames that came due in it); records its sample.
+    /// One driver cycle (and the camera frames that came due in it, camera by camera);
+    /// records its sample.
     ///
     /// # Errors
     /// [`RunnerStepError`] when a stage step fails.
@@ -352,56 +368,64 @@ impl Runner {
         written.map_err(|e| fail("driver")(&e))?;
         self.joint_state = Some(measured);
         self.record(t_s).map_err(|e| fail("kinematics")(&e))?;
-        // dapf-camera and dapf-segmentation: every frame that came due.
-        while START_NS + self.frame_index * self.camera_period_ns <= t_ns {
-            self.frame(START_NS + self.frame_index * self.camera_period_ns)
-                .map_err(|(stage, reason)| RunnerStepError::Stage { t_s, stage, reason })?;
+        // dapf-camera and dapf-segmentation of each camera: every frame that came due.
+        for index in 0..self.views.len() {
+            loop {
+                let view = &self.views[index];
+                let stamp_ns = START_NS + view.frame_index * view.period_ns;
+                if stamp_ns > t_ns {
+                    break;
+                }
+                self.frame(index, stamp_ns)
+                    .map_err(|(stage, reason)| RunnerStepError::Stage { t_s, stage, reason })?;
+            }
         }
         self.cycle += 1;
         Ok(())
     }
 
-    /// Renders, segments and (after the perception delay) hands to the APF one frame taken
-    /// at `stamp_ns`.
-    fn frame(&mut self, stamp_ns: u64) -> Result<(), (&'static str, String)> {
+    /// Renders, segments and (after the perception delay) hands to the APF one frame of
+    /// camera `index` taken at `stamp_ns`.
+    fn frame(&mut self, index: usize, stamp_ns: u64) -> Result<(), (&'static str, String)> {
+        let view = &mut self.views[index];
         // dapf-camera.
-        let frame = self
+        let frame = view
             .camera
             .step(
                 stamp_ns,
                 self.joint_state.as_ref(),
-                &mut self.depth,
-                &mut self.color,
+                &mut view.depth,
+                &mut view.color,
             )
             .map_err(|e| ("camera", e.to_string()))?;
-        self.frame_index += 1;
+        view.frame_index += 1;
         // dapf-segmentation, into this frame's slot of the frames in flight.
-        let slots = self.delayed.len();
-        let slot = &mut self.delayed[(self.frame_index as usize) % slots];
+        let slots = view.delayed.len();
+        let slot = &mut view.delayed[(view.frame_index as usize) % slots];
         slot.header = None;
         let ready =
-            self.segmentation
+            view.segmentation
                 .ready(&frame.depth, Some(&frame.color), self.joint_state.as_ref());
         if let Some(ready) = ready {
-            let out = self
+            let out = view
                 .segmentation
                 .step(
                     &ready,
-                    &self.depth,
-                    Some(&self.color),
+                    &view.depth,
+                    Some(&view.color),
                     &mut slot.depth,
-                    &mut self.workpieces,
+                    &mut view.workpieces,
                 )
                 .map_err(|e| ("segmentation", e.to_string()))?;
             slot.header = out.map(|o| o.header);
         }
         // dapf-apf: the frame segmented `perception_delay_frames` frames ago arrives now.
         let delay = slots - 1;
-        if self.frame_index as usize > delay {
-            let arriving = &self.delayed[(self.frame_index as usize - delay) % slots];
+        if view.frame_index as usize > delay {
+            let arriving = &view.delayed[(view.frame_index as usize - delay) % slots];
             let frame = arriving.header.as_ref().map(|h| (h, &arriving.depth[..]));
             self.apf
-                .take_frame(frame)
+                .take_frame(index, frame)
                 .map_err(|e| ("apf", e.to_string()))?;
         }
         Ok(())
@@ -447,6 +471,8 @@ impl Runner {
             q_ref,
             dq_cmd: out.dq_cmd,
             dq_rep: o.q_dot_rep,
+            dq_min: o.q_dot_min,
+            dq_max: o.q_dot_max,
             tcp: [tcp.x, tcp.y, tcp.z],
             tcp_ref: [tcp_ref.x, tcp_ref.y, tcp_ref.z],
             obstacle,

@@ -4,6 +4,7 @@
 //! | scenario | variants | thesis | what | tests |
 //! |---|---|---|---|---|
 //! | `holding` | `pivoting-off`, `pivoting-on` | 8.4, Figs. 8.12–8.13 | hold the task's home pose while a green sphere (r = 0.1 m) comes along the approach direction of [`crate::geometry`] (the TCP the nearest part, no part of the arm in the sphere's shadow) until its surface is 0.2 m from the TCP, stays 1 s, pushes 0.1 m further at 0.05 m/s (2 s) and leaves; 14 s | the held TCP retreats from a sphere pushed at it and returns; pivoting off/on |
+//! | `holding` | `occluded` | — | the pivoting-off push, but from the direction where the sphere at its nearest hides the most of the upper arm from the first camera (at least a quarter; the TCP still the nearest part) | occlusion: with one camera the hidden upper arm reads about 0 and blocks the shoulder and elbow; with two (`--cameras 2`) the second camera sees it and the TCP retreats as in `pivoting-off` |
 //! | `holding` | `stretched` | 8.4 | the same at a stretched hold (home's TCP moved along its horizontal radial to where \|f(q3)\| = sin 35°, i.e. q3 ≈ 35° on the UR10e), the sphere coming from the base side (within 60° of the horizontal inward direction), pushing the TCP outwards, towards f(q3) = 0 | the "little arc": retreat without running into the stretched-arm singularity |
 //! | `link-aimed` | `forearm-tcp`, `forearm-whole-body` | — | hold home while the sphere comes at the forearm's middle (the forearm the nearest part, nothing shadowed) to 0.2 m, pushes 0.1 m and leaves, as `holding`; with `apf.repulsion` = `tcp` and `whole-body` | whether a link other than the TCP gets out of the way: the thesis's TCP-only repulsion against the whole-body one |
 //! | `tracking` | `speed-30`, `speed-100` | 8.5.1, Figs. 8.15–8.17 | 1.5 loops of the task (time for the slowed timeline to finish one) at `task.speed_scale` 0.3 and 1.0, no obstacle | tracking accuracy and the speed limits without obstacle |
@@ -38,7 +39,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::{RunSection, StageConfigs};
-use crate::geometry::{approach_margin, capsules, closest_on_segment, ApproachRules, BodyCapsule};
+use crate::geometry::{
+    approach_margin, capsules, closest_on_segment, shadowed_share, ApproachRules, BodyCapsule,
+};
 use crate::runner::{robot_body, RunSpec};
 
 /// The scenario names, in the order `all` runs them.
@@ -87,6 +90,9 @@ pub struct Options {
 /// What each scene tests, one line, by run name (the table above says the same).
 fn purpose_of(name: &str) -> &'static str {
     match name.split('/').next().unwrap_or_default() {
+        "holding" if name.ends_with("/occluded") => {
+            "the holding push from where the sphere hides the upper arm from the first camera: frozen with one camera, a retreat as in pivoting-off with two (--cameras 2)"
+        }
         "holding" if name.ends_with("/stretched") => {
             "the 'little arc': a stretched hold pushed outwards retreats without running into the stretched-arm singularity"
         }
@@ -333,6 +339,65 @@ impl Scenarios {
         }
     }
 
+    /// The approach direction towards `target` from which the sphere, at its pushed-in
+    /// nearest point, hides the most of the upper arm from the first camera while the
+    /// aimed part stays the nearest, the sphere in view and above the table (`rules`
+    /// without the shadow rule); among directions every 5°, the first best on ties.
+    fn occluding(
+        &self,
+        scene: &str,
+        stages: &StageConfigs,
+        q: &[f64; 6],
+        target: &Vector3<f64>,
+        rules: &ApproachRules,
+    ) -> Result<Vector3<f64>, ScenarioBuildError> {
+        let (camera, mut robot) = self.sight(scene, stages)?;
+        let upper_arm = robot
+            .body()
+            .capsules()
+            .iter()
+            .position(|c| c.name == "upper_arm");
+        let body: Vec<BodyCapsule> = capsules(robot.update(q));
+        let eye = camera.to_base(&Vector3::zeros());
+        let relaxed = ApproachRules {
+            shadow_margin_m: f64::NEG_INFINITY,
+            ..*rules
+        };
+        let nearest = rules.centre_range_m.0;
+        let mut best: Option<(f64, Vector3<f64>)> = None;
+        for elevation in (-18..=18).map(|k| f64::from(k) * 5f64.to_radians()) {
+            for azimuth in (0..72).map(|k| f64::from(k) * 5f64.to_radians()) {
+                let dir = Vector3::new(
+                    elevation.cos() * azimuth.cos(),
+                    elevation.cos() * azimuth.sin(),
+                    elevation.sin(),
+                );
+                if approach_margin(&body, &camera, target, &dir, &relaxed) <= 0.0 {
+                    continue;
+                }
+                let centre = target + dir * nearest;
+                let share = upper_arm.map_or(0.0, |k| {
+                    shadowed_share(&body[k], &eye, &centre, rules.radius_m)
+                });
+                if best.is_none_or(|(s, _)| share > s) {
+                    best = Some((share, dir));
+                }
+            }
+        }
+        match best {
+            Some((share, dir)) if share >= 0.25 => Ok(dir),
+            best => Err(ScenarioBuildError::Task {
+                scenario: scene.to_owned(),
+                reason: format!(
+                    "no approach direction hides a quarter of the upper arm from the camera \
+                     (best {:.0} %) while the TCP stays the nearest part; move the camera or \
+                     the hold pose",
+                    100.0 * best.map_or(0.0, |(s, _)| s)
+                ),
+            }),
+        }
+    }
+
     /// The rules of the held scenes, aimed part within `aimed_within_m` of the target.
     fn hold_rules(stages: &StageConfigs, aimed_within_m: f64) -> ApproachRules {
         ApproachRules {
@@ -446,6 +511,11 @@ impl Scenarios {
             s.apf.pivoting = pivoting;
             runs.push(self.held(format!("holding/{variant}"), s, home, &p, &dir)?);
         }
+        // The occluded hold: the same push, from where the sphere hides the upper arm
+        // from the first camera (its points then read about 0; a second camera sees them).
+        let name = "holding/occluded";
+        let dir = self.occluding(name, &self.base, &home, &p, &rules)?;
+        runs.push(self.held(name.to_owned(), self.thesis(), home, &p, &dir)?);
         // The stretched hold, pushed outwards: the sphere on the base side of the TCP.
         let name = "holding/stretched".to_owned();
         let q = self.stretched(&name)?;

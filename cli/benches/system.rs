@@ -19,6 +19,11 @@
 //! The two phases of a rate are printed side by side. `DAPF_BENCH_RECORD=0` skips the
 //! recorder-on phases (for a soak: about 84 MB/s of samples, 2 MB/s of file).
 //!
+//! Then `config/two-cameras.toml` (a camera and a segmentation process per camera, six
+//! processes) at 500 Hz, recorder off, beside a one-camera phase of `config/default.toml`
+//! run right before it: the same figures for both, the latency over the frames of both
+//! cameras. `DAPF_BENCH_CAMERAS=0` skips it.
+//!
 //! `cargo bench -p dapf --bench system`. Without `--bench` (as `cargo test --benches`
 //! runs it) it does nothing.
 
@@ -35,13 +40,21 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use common::system::{default_config_with, recorder, Record};
+use common::system::{recorder, shipped_config_with, Record};
 use common::{run_with_watchdog, text, Instance, DAPF, WATCHDOG};
 use dapf_runtime::monotonic_ns;
 use serde_json::Value;
 
 const CONFIG: &str = "[supervisor]\nstate_dir = \"{state}\"\niceoryx2_prefix = \"{prefix}\"\n";
 const NAMES: [&str; 4] = ["camera", "segmentation", "apf", "driver"];
+const TWO_CAMERAS: [&str; 6] = [
+    "camera_front",
+    "camera_side",
+    "segmentation_front",
+    "segmentation_side",
+    "apf",
+    "driver",
+];
 
 /// Clock ticks per second of `/proc/<pid>/stat` (`USER_HZ`, 100 on Linux).
 const USER_HZ: f64 = 100.0;
@@ -320,18 +333,23 @@ struct Phase {
     /// `dapf status --json` at the window's start, and shortly before its end.
     before: Value,
     status: Value,
-    /// Resident memory of `NAMES` and the supervisor shortly before the window's end, kB.
+    /// The processes of the configuration.
+    names: &'static [&'static str],
+    /// Resident memory of `names` and the supervisor shortly before the window's end, kB.
     rss: Vec<u64>,
     recorder: Option<Recorded>,
 }
 
 /// Polls `dapf status --json` until every process is healthy, for at most `limit`; says
 /// so and goes on when they are not.
-fn wait_healthy(it: &Instance, limit: Duration) {
+fn wait_healthy(it: &Instance, names: &[&str], limit: Duration) {
     let start = Instant::now();
     loop {
         let status = it.status();
-        if Instance::all_healthy(&status) {
+        if names
+            .iter()
+            .all(|n| Instance::row(&status, n)["state"] == "healthy")
+        {
             return;
         }
         if start.elapsed() > limit {
@@ -342,12 +360,26 @@ fn wait_healthy(it: &Instance, limit: Duration) {
     }
 }
 
-fn phase(rate_hz: f64, seconds: u64, record: bool) -> Phase {
+/// The shipped configuration of a phase and its processes.
+#[derive(Clone, Copy)]
+struct Setup {
+    file: &'static str,
+    names: &'static [&'static str],
+}
+
+const ONE_CAMERA: Setup = Setup {
+    file: "default.toml",
+    names: &NAMES,
+};
+
+fn phase(setup: Setup, rate_hz: f64, seconds: u64, record: bool) -> Phase {
     let it = Instance::new(&format!(
-        "bench{rate_hz}{}",
-        if record { "on" } else { "off" }
+        "bench{rate_hz}{}{}",
+        if record { "on" } else { "off" },
+        setup.names.len()
     ));
-    it.write_config(&default_config_with(
+    it.write_config(&shipped_config_with(
+        setup.file,
         &it,
         &format!("[driver]\nrate_hz = {rate_hz:.1}\n"),
     ));
@@ -356,7 +388,7 @@ fn phase(rate_hz: f64, seconds: u64, record: bool) -> Phase {
     let stop = Arc::new(AtomicBool::new(false));
     // No frame subscriber: the recorder phase's `dapf record` takes that slot.
     let observed = recorder(&it.prefix, stop.clone(), false);
-    wait_healthy(&it, Duration::from_secs(30));
+    wait_healthy(&it, setup.names, Duration::from_secs(30));
     let mut recorder = record.then(|| RecorderRun::start(&it, seconds));
     let begin = Instant::now();
     let from_ns = monotonic_ns();
@@ -367,7 +399,8 @@ fn phase(rate_hz: f64, seconds: u64, record: bool) -> Phase {
     let lead = (window / 10).min(Duration::from_millis(500));
     std::thread::sleep((begin + window - lead).saturating_duration_since(Instant::now()));
     let status = it.status();
-    let rss: Vec<u64> = NAMES
+    let rss: Vec<u64> = setup
+        .names
         .iter()
         .map(|n| Instance::pid(&status, n))
         .chain(status["supervisor"]["pid"].as_i64().map(|p| p as i32))
@@ -402,6 +435,7 @@ fn phase(rate_hz: f64, seconds: u64, record: bool) -> Phase {
         },
         before,
         status,
+        names: setup.names,
         rss,
         recorder: recorded,
     }
@@ -427,27 +461,29 @@ fn period_errors(rate_hz: f64, record: &Record) -> (Vec<f64>, usize, usize) {
     (errors_us, late, over_2ms)
 }
 
-/// Camera stamp → first command computed from that frame, ms, one per frame.
+/// Camera stamp → first command computed from that frame, ms, one per frame (a frame is
+/// its sequence number and stamp: two cameras count their frames alike).
 fn latencies(record: &Record) -> Vec<f64> {
-    let mut first: BTreeMap<u64, f64> = BTreeMap::new();
+    let mut first: BTreeMap<(u64, u64), f64> = BTreeMap::new();
     for c in record.commands.iter().filter(|c| !c.is_scene_unknown()) {
         first
-            .entry(c.header.source_seq)
+            .entry((c.header.source_seq, c.header.source_stamp_ns))
             .or_insert((c.header.stamp_ns - c.header.source_stamp_ns) as f64 / 1e6);
     }
     first.into_values().collect()
 }
 
-fn report(rate_hz: f64, phases: &[(&str, Phase)]) {
+fn report(title: &str, rate_hz: f64, phases: &[(&str, Phase)]) {
     let labels: Vec<&str> = phases.iter().map(|(l, _)| *l).collect();
-    println!("driver at {rate_hz} Hz, recorder {}:", labels.join(" | "));
+    println!("{title} {}:", labels.join(" | "));
     for (label, p) in phases {
-        let camera = |s: &Value| Instance::row(s, "camera")["frames"].as_u64().unwrap_or(0);
+        let first = p.names[0];
+        let camera = |s: &Value| Instance::row(s, first)["frames"].as_u64().unwrap_or(0);
         let at = |s: &Value| s["supervisor"]["updated_mono_ns"].as_u64().unwrap_or(0);
         let frames = camera(&p.status).saturating_sub(camera(&p.before));
         let between_s = at(&p.status).saturating_sub(at(&p.before)) as f64 * 1e-9;
         println!(
-            "  recorder {label:<3}  {:.1} s window: {} joint states, {} commands; camera {frames} frames in the {between_s:.1} s between the status snapshots ({:.1}/s)",
+            "  {label:<3}  {:.1} s window: {} joint states, {} commands; {first} {frames} frames in the {between_s:.1} s between the status snapshots ({:.1}/s)",
             p.seconds,
             p.record.joints.len(),
             p.record.commands.len(),
@@ -457,7 +493,7 @@ fn report(rate_hz: f64, phases: &[(&str, Phase)]) {
     let mut counts = Vec::new();
     for (label, p) in phases {
         let (mut errors, late, over_2ms) = period_errors(rate_hz, &p.record);
-        let what = format!("driver |period error|, recorder {label}");
+        let what = format!("driver |period error|, {label}");
         if errors.is_empty() {
             println!("  {what}: no consecutive joint states");
         } else {
@@ -472,7 +508,7 @@ fn report(rate_hz: f64, phases: &[(&str, Phase)]) {
     );
     for (label, p) in phases {
         let mut latency_ms = latencies(&p.record);
-        let what = format!("camera stamp -> first command, rec. {label}");
+        let what = format!("camera stamp -> first command, {label}");
         if latency_ms.is_empty() {
             println!("  {what}: no command computed from a frame");
         } else {
@@ -480,8 +516,19 @@ fn report(rate_hz: f64, phases: &[(&str, Phase)]) {
             row(&what, "ms", stats(&mut latency_ms), n);
         }
     }
-    for (i, name) in NAMES.iter().enumerate() {
+    let mut names: Vec<&str> = Vec::new();
+    for (_, p) in phases {
+        for n in p.names {
+            if !names.contains(n) {
+                names.push(n);
+            }
+        }
+    }
+    for name in names {
         for (label, p) in phases {
+            let Some(i) = p.names.iter().position(|n| *n == name) else {
+                continue;
+            };
             let r = Instance::row(&p.status, name);
             let misses = |s: &Value| Instance::row(s, name)["deadline_misses"].as_u64();
             let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
@@ -490,7 +537,7 @@ fn report(rate_hz: f64, phases: &[(&str, Phase)]) {
                 _ => "-".to_owned(),
             };
             println!(
-                "  {name:<13} {label:<3} cycle p50 {:>8.1} us  p99 {:>8.1} us  max {:>8.1} us  rate {:>6.1} Hz  misses {in_window} ({} since start)  RSS {:.1} MB",
+                "  {name:<18} {label:<3} cycle p50 {:>8.1} us  p99 {:>8.1} us  max {:>8.1} us  rate {:>6.1} Hz  misses {in_window} ({} since start)  RSS {:.1} MB",
                 f("p50_cycle_us"),
                 f("p99_cycle_us"),
                 f("max_cycle_us"),
@@ -564,10 +611,25 @@ fn main() {
         if with_recorder { "off, then on" } else { "off" }
     );
     for rate_hz in [500.0, 1000.0] {
-        let mut phases = vec![("off", phase(rate_hz, seconds, false))];
+        let mut phases = vec![("off", phase(ONE_CAMERA, rate_hz, seconds, false))];
         if with_recorder {
-            phases.push(("on", phase(rate_hz, seconds, true)));
+            phases.push(("on", phase(ONE_CAMERA, rate_hz, seconds, true)));
         }
-        report(rate_hz, &phases);
+        report(
+            &format!("driver at {rate_hz} Hz, recorder"),
+            rate_hz,
+            &phases,
+        );
+    }
+    if std::env::var("DAPF_BENCH_CAMERAS").map_or(true, |v| v != "0") {
+        let two = Setup {
+            file: "two-cameras.toml",
+            names: &TWO_CAMERAS,
+        };
+        let phases = [
+            ("1", phase(ONE_CAMERA, 500.0, seconds, false)),
+            ("2", phase(two, 500.0, seconds, false)),
+        ];
+        report("driver at 500 Hz, recorder off, cameras", 500.0, &phases);
     }
 }

@@ -4,6 +4,7 @@
 //! pose); 2 bad arguments or input. A closed output pipe ends the command quietly.
 
 mod apf_eval;
+mod camera_check;
 mod kin;
 mod pose;
 mod record;
@@ -45,7 +46,8 @@ enum Command {
     Supervise(supervise::SuperviseArgs),
     /// APF controller tools: eval (one step per JSON scene).
     Apf(apf_eval::ApfArgs),
-    /// Camera tools: record (a running camera's frames, for replay).
+    /// Camera tools: record (a running camera's frames, for replay), check (each camera's
+    /// configured pose against its live depth).
     Camera(record::CameraArgs),
     /// Records the running instance to MCAP (Foxglove): `record --out F --seconds N`,
     /// `record start|stop`, `record info FILE`.

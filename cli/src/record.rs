@@ -1,5 +1,6 @@
 //! `dapf camera record`: writes the frames of a running instance's camera as the PNG
-//! directory that `[camera] source = "replay"` plays back.
+//! directory that `[camera] source = "replay"` plays back. `dapf camera check`
+//! ([`crate::camera_check`]) checks a camera's configured pose against its frames.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -8,7 +9,6 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use dapf_camera::write_frame_png;
-use dapf_ipc_types::services;
 use dapf_runtime::{iceoryx2_config, LatestFrameReader, Trust};
 use iceoryx2::prelude::*;
 
@@ -26,12 +26,20 @@ enum CameraCommand {
     /// Records the running camera's depth and colour frames as `depth_%06d.png` (16-bit
     /// grey, depth units) and `color_%06d.png` (RGB8) for `source = "replay"`.
     Record(RecordArgs),
+    /// Checks each camera's configured pose and intrinsics against its live depth: the
+    /// robot body rendered where the configuration puts the camera must cover the robot the
+    /// camera measures (exit 1 when a camera's overlap is below --min-overlap).
+    Check(crate::camera_check::CheckArgs),
 }
 
 #[derive(Args, Debug)]
 struct RecordArgs {
     #[command(flatten)]
     instance: Instance,
+    /// The camera to record, of `[cameras.<name>]`; without it the single camera of
+    /// `[camera]` (a configuration with several cameras needs it).
+    #[arg(long)]
+    camera: Option<String>,
     /// Directory to write the frames into (created if missing).
     #[arg(long)]
     out: PathBuf,
@@ -55,7 +63,13 @@ pub(crate) fn tool_node(config: &dapf_config::Config) -> Result<Node<ipc::Servic
 
 /// Runs `dapf camera`.
 pub fn run(args: CameraArgs) -> Result<ExitCode> {
-    let CameraCommand::Record(args) = args.command;
+    match args.command {
+        CameraCommand::Record(args) => record(args),
+        CameraCommand::Check(args) => crate::camera_check::run(args),
+    }
+}
+
+fn record(args: RecordArgs) -> Result<ExitCode> {
     if args.frames == 0 {
         bail!("--frames must be at least 1");
     }
@@ -63,11 +77,14 @@ pub fn run(args: CameraArgs) -> Result<ExitCode> {
         bail!("--timeout-s = {} must be > 0", args.timeout_s);
     }
     let config = dapf_config::Config::load(&args.instance.config, &dapf_scenario::SCHEMAS)?;
+    let camera = dapf_pipeline::camera(&config.sections, args.camera.as_deref().unwrap_or(""))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.instance.config.display()))?;
+    let services = camera.services();
     let node = tool_node(&config)?;
     let mut depth: LatestFrameReader<u16> =
-        LatestFrameReader::new(&node, services::CAMERA_DEPTH, Trust::Any)?;
+        LatestFrameReader::new(&node, &services.depth, Trust::Any)?;
     let mut color: LatestFrameReader<u8> =
-        LatestFrameReader::new(&node, services::CAMERA_COLOR, Trust::Any)?;
+        LatestFrameReader::new(&node, &services.color, Trust::Any)?;
     std::fs::create_dir_all(&args.out).with_context(|| args.out.display().to_string())?;
     let timeout = Duration::from_secs_f64(args.timeout_s);
     let mut written = 0;
@@ -86,8 +103,10 @@ pub fn run(args: CameraArgs) -> Result<ExitCode> {
                 last_frame = Instant::now();
             }
             _ if last_frame.elapsed() > timeout => bail!(
-                "no camera frame for {:.1} s: is an instance of {} running?",
+                "no {} frame for {:.1} s on {}: is an instance of {} running?",
+                camera.label(),
                 args.timeout_s,
+                services.depth,
                 args.instance.config.display()
             ),
             _ => std::thread::sleep(Duration::from_millis(2)),

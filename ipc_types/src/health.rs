@@ -589,12 +589,12 @@ mod tests {
                 field: Field::new("Health.warnings"),
                 value: 0x204,
                 unknown: 0x200,
-                known: 0x1f
+                known: 0x3f
             }
         );
         assert_eq!(
             err.to_string(),
-            "Health.warnings = 0x204 has unknown bits 0x200 (known: 0x1f)"
+            "Health.warnings = 0x204 has unknown bits 0x200 (known: 0x3f)"
         );
     }
 

@@ -3,19 +3,24 @@
 //! plain full-ROI scan in the same run (docs/benchmarks.md budget: median ≤ 40 µs, max ≤ 250 µs over
 //! 10⁵ steps; ≥ 5× faster than the plain scan). Criterion gives the medians; a second pass
 //! prints median, p99 and max over 10⁵ single steps (10³ for the slow plain scan).
+//!
+//! Then the stage as the apf process runs it ([`ApfStage::step`]) with 1, 2 and 3 cameras
+//! looking at the same scene (in front, at the side, behind; every frame fresh, so every
+//! control point is queried in every camera and fused), and each camera's frame update
+//! beside it (budget: ≤ 40 µs median with two cameras).
 
 use std::hint::black_box;
 use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use dapf_apf::{
-    ApfController, ApfInput, ApfOutput, ApfSection, ControllerKind, DistanceField, ReferenceScan,
-    RepulsionMode, Scene, SsmSection,
+    ApfController, ApfInput, ApfOutput, ApfSection, ApfStage, ControllerKind, DistanceField,
+    FrameStamp, ReferenceScan, RepulsionMode, Scene, SsmSection,
 };
 use dapf_depth_space::{Camera, DepthImage, DepthSpace};
 use dapf_kinematics::builtin;
 use dapf_scene::{RenderTarget, Renderer, SceneObject, Shape};
-use dapf_testkit::{front_view, mm_camera, VGA};
+use dapf_testkit::{front_view, look_at, mm_camera, VGA};
 use nalgebra::Vector3;
 
 const Q: [f64; 6] = [0.3, -1.2, 1.4, -1.0, 1.2, 0.5];
@@ -149,7 +154,87 @@ fn bench(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench);
+/// The cameras of the fusion bench: 3 m in front of the robot, at its side, behind it.
+fn cameras() -> [Camera; 3] {
+    let target = Vector3::new(-0.5, -0.5, 0.8);
+    [
+        camera(),
+        mm_camera(VGA, look_at(Vector3::new(2.5, -0.5, 0.8), target)),
+        mm_camera(VGA, look_at(Vector3::new(-0.5, 2.5, 0.8), target)),
+    ]
+}
+
+fn bench_cameras(c: &mut Criterion) {
+    let cams = cameras();
+    let frames: Vec<Vec<u16>> = cams.iter().map(person_frame).collect();
+    let images: Vec<DepthImage<'_>> = frames
+        .iter()
+        .map(|f| DepthImage::new(640, 480, f).unwrap())
+        .collect();
+    let params = ApfSection::default();
+    let mut out = ApfOutput::default();
+    let mut g = c.benchmark_group("apf_stage_cameras");
+    let mut stages = Vec::new();
+    for n in 1..=3 {
+        let mut stage = ApfStage::with_cameras(
+            builtin("ur10e").unwrap(),
+            &ur10e_body(),
+            &vec![(640, 480); n],
+        )
+        .unwrap();
+        for (i, (cam, image)) in cams.iter().zip(&images).take(n).enumerate() {
+            stage
+                .update_frame(i, cam, image, FrameStamp::default())
+                .unwrap();
+        }
+        // Every camera fresh (stamps at 0, the step at 2 ms).
+        let used = stage
+            .step(&params, 2_000_000, &Q, &[0.0; 6], &mut out)
+            .unwrap()
+            .cameras_used;
+        assert_eq!(used, (1 << n) - 1, "all {n} cameras fused");
+        g.bench_function(format!("{n}_cameras/step"), |b| {
+            b.iter(|| {
+                stage
+                    .step(&params, 2_000_000, &Q, &[0.0; 6], black_box(&mut out))
+                    .unwrap()
+            })
+        });
+        stages.push(stage);
+    }
+    let mut one =
+        ApfStage::with_cameras(builtin("ur10e").unwrap(), &ur10e_body(), &[(640, 480)]).unwrap();
+    for (i, (cam, image)) in cams.iter().zip(&images).enumerate() {
+        g.bench_function(format!("frame_update/camera_{i}"), |b| {
+            b.iter(|| {
+                one.update_frame(0, cam, black_box(image), FrameStamp::default())
+                    .unwrap()
+            })
+        });
+    }
+    g.finish();
+    for (n, stage) in stages.iter_mut().enumerate() {
+        let mut times = Vec::with_capacity(100_000);
+        for _ in 0..100_000 {
+            let start = Instant::now();
+            let _ = stage
+                .step(&params, 2_000_000, &Q, &[0.0; 6], &mut out)
+                .unwrap();
+            times.push(start.elapsed().as_nanos() as u64);
+        }
+        times.sort_unstable();
+        let k = times.len();
+        println!(
+            "stage, {} camera(s)           median {:>8.1} µs   p99 {:>8.1} µs   max {:>8.1} µs   ({k} steps)",
+            n + 1,
+            times[k / 2] as f64 / 1e3,
+            times[k * 99 / 100] as f64 / 1e3,
+            times[k - 1] as f64 / 1e3
+        );
+    }
+}
+
+criterion_group!(benches, bench, bench_cameras);
 criterion_main!(benches);
 
 /// The UR10e's built-in body.

@@ -48,6 +48,23 @@ pub trait DistanceField {
         let _ = query;
         true
     }
+
+    /// Whether this field's camera cannot see `point` (base frame) because the robot is in
+    /// the way: what it says of that point is the robot filter's guess, not an observation
+    /// ([`crate::visibility`]). A field that knows the whole scene never does.
+    fn hides(&self, point: &Vector3<f64>) -> bool {
+        let _ = point;
+        false
+    }
+
+    /// The obstacle surface this field has seen on the line of sight through `point`
+    /// (base frame): for a camera the surface it measured there, in front of the space
+    /// behind it that it counts as occupied
+    /// ([`dapf_depth_space::DepthSpace::surface_on_sight`]). A field that knows the whole
+    /// scene has seen `point` itself.
+    fn surface_on_sight(&self, point: &Vector3<f64>) -> Option<Vector3<f64>> {
+        Some(*point)
+    }
 }
 
 impl DistanceField for DepthSpace {

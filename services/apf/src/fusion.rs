@@ -6,15 +6,30 @@
 //! ([`DistanceField::covers`]) its distance is a lower bound on the true one. The largest
 //! of several lower bounds is one too, and the tightest: the fused distance of a control
 //! point is the largest distance over the cameras that cover it, with the nearest point
-//! and the mean vector (eq. 5.10) of the camera that gives it. A point that no camera
-//! covers has no bound; it gets the smallest distance any camera gives (the cautious
-//! choice, and with one camera exactly that camera's answer, as before fusion).
+//! and the mean vector (eq. 5.10) of the camera that gives it.
+//!
+//! Except where the robot is in the way. The robot filter takes what the robot hides from
+//! a camera as free, so a camera that sees an obstacle only through the arm reports a
+//! distance larger than the true one. A camera's bound is therefore taken only when the
+//! nearer obstacles the other cameras have seen for the same control point are not hidden
+//! from it by the robot ([`DistanceField::hides`]): then it has looked at them and seen
+//! them free. What another camera has seen is the surface it measured on its line of
+//! sight to its nearest point ([`DistanceField::surface_on_sight`]) — the space behind
+//! that surface counts as occupied but was never seen, so it is no evidence against a
+//! camera that sees into it. A surface inside the robot is no obstacle. When a bound is
+//! refuted, the next smaller one is tried.
+//!
+//! A point that no camera covers has no bound; it gets the smallest distance any camera
+//! gives (the cautious choice, and with one camera exactly that camera's answer, as
+//! before fusion).
 
 use dapf_depth_space::{DistanceQuery, PointDistance};
 
 use crate::controller::DistanceField;
+use crate::stage::MAX_CAMERAS;
 
-/// The fields of several cameras (their latest fresh frames) as one.
+/// The fields of several cameras (their latest fresh frames) as one; at most
+/// [`MAX_CAMERAS`] are read.
 #[derive(Clone, Copy)]
 pub struct FusedField<'a> {
     fields: &'a [&'a dyn DistanceField],
@@ -24,24 +39,47 @@ impl<'a> FusedField<'a> {
     /// The fusion of `fields` (none: nothing is near).
     #[must_use]
     pub fn new(fields: &'a [&'a dyn DistanceField]) -> Self {
-        Self { fields }
+        Self {
+            fields: &fields[..fields.len().min(MAX_CAMERAS)],
+        }
     }
 }
 
 impl DistanceField for FusedField<'_> {
     fn distance(&self, query: &DistanceQuery) -> PointDistance {
-        let mut bound: Option<PointDistance> = None;
-        let mut cautious: Option<PointDistance> = None;
-        for field in self.fields {
-            let d = field.distance(query);
-            if field.covers(query) && bound.is_none_or(|b| d.d_min_m > b.d_min_m) {
-                bound = Some(d);
-            }
-            if cautious.is_none_or(|c| d.d_min_m < c.d_min_m) {
-                cautious = Some(d);
+        let mut d = [PointDistance::none(); MAX_CAMERAS];
+        let mut covers = [false; MAX_CAMERAS];
+        for (i, field) in self.fields.iter().enumerate() {
+            d[i] = field.distance(query);
+            covers[i] = field.covers(query);
+        }
+        let n = self.fields.len();
+        // Camera `b`'s bound stands unless a nearer point another camera reports is one
+        // the robot hides from `b`.
+        let stands = |b: usize| {
+            (0..n).all(|a| {
+                // (NaN never refutes: a distance is never NaN.)
+                if a == b || d[a].d_min_m.total_cmp(&d[b].d_min_m).is_ge() {
+                    return true;
+                }
+                // What `a` saw on its line of sight to its nearest point: closer than `b`'s
+                // bound, and hidden from `b` by the robot, it refutes `b`.
+                let seen = self.fields[a].surface_on_sight(&(query.point - d[a].nearest));
+                !seen.is_some_and(|o| {
+                    (query.point - o).norm() < d[b].d_min_m && self.fields[b].hides(&o)
+                })
+            })
+        };
+        let mut bound: Option<usize> = None;
+        for b in (0..n).filter(|&b| covers[b]) {
+            if bound.is_none_or(|k| d[b].d_min_m > d[k].d_min_m) && stands(b) {
+                bound = Some(b);
             }
         }
-        bound.or(cautious).unwrap_or_else(PointDistance::none)
+        let cautious = (0..n).min_by(|&a, &b| d[a].d_min_m.total_cmp(&d[b].d_min_m));
+        bound
+            .or(cautious)
+            .map_or_else(PointDistance::none, |k| d[k])
     }
 
     fn covers(&self, query: &DistanceQuery) -> bool {

@@ -33,6 +33,7 @@ mod controller;
 mod equations;
 mod fusion;
 mod stage;
+pub mod visibility;
 
 pub use controller::{
     ApfBuildError, ApfController, ApfInput, ApfOutput, ApfStepError, CpReport, DistanceField,

@@ -11,12 +11,14 @@
 use dapf_depth_space::{
     Camera, DepthImage, DepthSpace, DepthSpaceError, DistanceQuery, PointDistance,
 };
-use dapf_kinematics::{BodyModel, Model};
+use dapf_kinematics::{forward_kinematics_unchecked, BodyModel, Model, Workspace, WorldCapsule};
+use nalgebra::Vector3;
 
 use crate::controller::{
     ApfBuildError, ApfController, ApfInput, ApfOutput, ApfStepError, DistanceField, Scene,
 };
 use crate::fusion::FusedField;
+use crate::visibility::robot_hides;
 use crate::ApfSection;
 
 /// The frame a step used, for tracing latency end to end.
@@ -46,16 +48,48 @@ pub struct StageStep {
 /// Most cameras a stage fuses.
 pub const MAX_CAMERAS: usize = 4;
 
-/// One camera's depth space and the stamp of its latest frame.
+/// One camera's depth space, where the camera is, and the stamp of its latest frame.
 struct CameraSpace {
     space: DepthSpace,
+    eye: Vector3<f64>,
     frame: Option<FrameStamp>,
 }
 
-/// The controller, the depth space of every camera's latest obstacle frame and its stamp.
+/// The controller, the depth space of every camera's latest obstacle frame and its stamp,
+/// and the robot's body for what it hides from each camera.
 pub struct ApfStage {
     controller: ApfController,
     cameras: Vec<CameraSpace>,
+    body: BodyModel,
+    ws: Workspace,
+    /// The body's capsules at the step's joint positions (several cameras only).
+    robot: Vec<WorldCapsule>,
+}
+
+/// One camera's field in a fusion: its depth space, and what the robot at the step's
+/// joint positions hides from it ([`robot_hides`]).
+struct Seen<'a> {
+    space: &'a DepthSpace,
+    eye: Vector3<f64>,
+    robot: &'a [WorldCapsule],
+}
+
+impl DistanceField for Seen<'_> {
+    fn distance(&self, query: &DistanceQuery) -> PointDistance {
+        self.space.query(query)
+    }
+
+    fn covers(&self, query: &DistanceQuery) -> bool {
+        self.space.covers(query)
+    }
+
+    fn hides(&self, point: &Vector3<f64>) -> bool {
+        robot_hides(&self.eye, self.robot, point)
+    }
+
+    fn surface_on_sight(&self, point: &Vector3<f64>) -> Option<Vector3<f64>> {
+        self.space.surface_on_sight(point)
+    }
 }
 
 /// Why a stage could not be built.
@@ -116,13 +150,17 @@ impl ApfStage {
             .map(|&(w, h)| {
                 Ok(CameraSpace {
                     space: DepthSpace::new(w, h)?,
+                    eye: Vector3::zeros(),
                     frame: None,
                 })
             })
             .collect::<Result<_, DepthSpaceError>>()?;
         Ok(Self {
+            ws: Workspace::new(&model),
             controller: ApfController::new(model, body)?,
             cameras,
+            body: body.clone(),
+            robot: vec![WorldCapsule::default(); body.capsules().len()],
         })
     }
 
@@ -165,6 +203,7 @@ impl ApfStage {
             c.space = DepthSpace::new(w, h)?;
         }
         c.space.update(model, image)?;
+        c.eye = model.to_base(&Vector3::zeros());
         c.frame = Some(stamp);
         Ok(())
     }
@@ -180,8 +219,9 @@ impl ApfStage {
 
     /// One controller step at `t_ns` (the same clock as the camera stamps) on the latest
     /// frame of every camera that is fresh (at most `apf.frame_timeout_ms` old), fused
-    /// ([`FusedField`]: the largest lower bound); on an unknown scene when no camera is
-    /// fresh. One camera's frame is used as it is.
+    /// ([`FusedField`]: the largest lower bound of a camera from which the robot hides
+    /// none of the nearer obstacle points the others report, [`robot_hides`]); on an
+    /// unknown scene when no camera is fresh. One camera's frame is used as it is.
     ///
     /// The pivoting term and the closing speed differentiate over the stamp of the newest
     /// fresh frame (not in the thesis, which has one camera: with several, the fused
@@ -195,8 +235,8 @@ impl ApfStage {
         out: &mut ApfOutput,
     ) -> Result<StageStep, ApfStepError> {
         let timeout_ns = (params.frame_timeout_ms * 1e6) as u64;
-        let mut fields: [&dyn DistanceField; MAX_CAMERAS] = [&Nothing; MAX_CAMERAS];
         let (mut n, mut used, mut newest, mut age) = (0, 0_u32, None::<FrameStamp>, None);
+        let mut fresh = [0_usize; MAX_CAMERAS];
         for (i, c) in self.cameras.iter().enumerate() {
             let Some(f) = c.frame else { continue };
             let a = t_ns.saturating_sub(f.camera_stamp_ns);
@@ -204,17 +244,35 @@ impl ApfStage {
             if a > timeout_ns {
                 continue;
             }
-            fields[n] = &c.space;
+            fresh[n] = i;
             n += 1;
             used |= 1 << i;
             if newest.is_none_or(|b| f.camera_stamp_ns > b.camera_stamp_ns) {
                 newest = Some(f);
             }
         }
+        if n > 1 {
+            // Where the robot is, for what it hides from each camera (a q the controller
+            // refuses is refused before any distance is asked for).
+            forward_kinematics_unchecked(self.controller.model(), &mut self.ws, q);
+            self.body.world_capsules(&self.ws, &mut self.robot);
+        }
+        let seen: [Seen<'_>; MAX_CAMERAS] = std::array::from_fn(|k| {
+            let c = &self.cameras[fresh[k].min(self.cameras.len() - 1)];
+            Seen {
+                space: &c.space,
+                eye: c.eye,
+                robot: &self.robot,
+            }
+        });
+        let mut fields: [&dyn DistanceField; MAX_CAMERAS] = [&Nothing; MAX_CAMERAS];
+        for (field, s) in fields.iter_mut().zip(&seen).take(n) {
+            *field = s;
+        }
         let fused = FusedField::new(&fields[..n]);
         let scene = match (n, newest) {
             (1, Some(f)) => Scene::Known {
-                field: fields[0],
+                field: &self.cameras[fresh[0]].space,
                 frame_ns: f.camera_stamp_ns,
             },
             (_, Some(f)) => Scene::Known {

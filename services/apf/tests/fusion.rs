@@ -4,6 +4,8 @@
 //! - A point the box hides from camera A (its depth-space distance ≈ 0: occluded space is
 //!   occupied) but camera B sees clear of it gets B's larger bound.
 //! - A point inside the box gets 0 from both, and 0 fused.
+//! - A camera's larger bound is refuted when the robot hides from it a nearer obstacle
+//!   another camera saw (answers constructed by hand).
 //! - Over 2000 random points: each camera that covers a point gives a lower bound on its
 //!   true distance to the box (within the frames' half-pixel sampling), and the fused
 //!   distance is the largest of those bounds (the smallest answer when no camera covers
@@ -118,6 +120,12 @@ fn a_point_hidden_from_one_camera_gets_the_bound_of_the_camera_that_sees_it() {
     assert_eq!(df, db, "B's distance, nearest point and mean");
     // The repulsion direction is B's: away from the box, along +y.
     assert!(df.nearest.y > 0.0 && df.nearest.y > df.nearest.x.abs());
+    // What A saw on its line of sight to the point is the box's face towards it, 0.5 m
+    // in front of the point (the space behind it A only counts as occupied); B's line of
+    // sight through the point measures nothing.
+    let s = a.surface_on_sight(&q.point).expect("A sees the box there");
+    assert!((s.y - LO[1]).abs() < 0.01 && s.x.abs() < 0.01, "{s:?}");
+    assert_eq!(b.surface_on_sight(&q.point), None);
 }
 
 #[test]
@@ -207,4 +215,77 @@ fn one_camera_fused_is_that_camera() {
         ));
         assert_eq!(fused.distance(&q), a.query(&q));
     }
+}
+
+/// A camera reduced to its answers: a distance, whether it covers the point, what the
+/// robot hides from it, the surface it saw.
+struct Answers {
+    d: f64,
+    nearest: Vector3<f64>,
+    covers: bool,
+    /// Points within this distance of `hidden_at` are hidden from it by the robot.
+    hidden_at: Option<Vector3<f64>>,
+}
+
+impl DistanceField for Answers {
+    fn distance(&self, _: &DistanceQuery) -> dapf_depth_space::PointDistance {
+        dapf_depth_space::PointDistance {
+            d_min_m: self.d,
+            nearest: self.nearest,
+            mean: self.nearest,
+            count: 1,
+        }
+    }
+    fn covers(&self, _: &DistanceQuery) -> bool {
+        self.covers
+    }
+    fn hides(&self, point: &Vector3<f64>) -> bool {
+        self.hidden_at.is_some_and(|h| (h - point).norm() < 0.01)
+    }
+}
+
+#[test]
+fn a_bound_that_sees_a_nearer_obstacle_only_through_the_robot_is_refuted() {
+    let q = query(Vector3::new(0.0, 0.0, 1.0));
+    // A: an obstacle surface 0.1 m from the point (nearest vector P − O). B: nothing
+    // within 0.3 m.
+    let o = Vector3::new(0.0, 0.1, 1.0);
+    let a = Answers {
+        d: 0.1,
+        nearest: q.point - o,
+        covers: true,
+        hidden_at: None,
+    };
+    let b_sees = Answers {
+        d: 0.3,
+        nearest: Vector3::new(0.3, 0.0, 0.0),
+        covers: true,
+        hidden_at: None,
+    };
+    // B looked at A's obstacle and saw it free: B's larger bound stands.
+    let fields: [&dyn DistanceField; 2] = [&a, &b_sees];
+    assert_eq!(FusedField::new(&fields).distance(&q).d_min_m, 0.3);
+    // The robot hides A's obstacle from B: B's bound is refuted, A's stands.
+    let b_blind = Answers {
+        hidden_at: Some(o),
+        ..b_sees
+    };
+    let fields: [&dyn DistanceField; 2] = [&a, &b_blind];
+    let fused = FusedField::new(&fields).distance(&q);
+    assert_eq!(fused.d_min_m, 0.1);
+    assert_eq!(fused.nearest, q.point - o, "A's nearest point");
+    // An obstacle A saw farther than B's bound does not refute it.
+    let far = Vector3::new(0.0, 0.5, 1.0);
+    let a_far = Answers {
+        d: 0.1,
+        nearest: q.point - far,
+        covers: true,
+        hidden_at: None,
+    };
+    let b_blind_far = Answers {
+        hidden_at: Some(far),
+        ..b_sees
+    };
+    let fields: [&dyn DistanceField; 2] = [&a_far, &b_blind_far];
+    assert_eq!(FusedField::new(&fields).distance(&q).d_min_m, 0.3);
 }

@@ -287,6 +287,33 @@ impl DepthSpace {
             .is_some_and(|c| crate::distance::covers(c, self.width, self.height, query))
     }
 
+    /// The obstacle surface the last frame measured on the line of sight through `point`
+    /// (base frame): the point of that line at the depth its pixel measured, base frame.
+    /// For a point in the space behind an obstacle pixel, which the depth space counts as
+    /// occupied without having seen it (eq. 5.3), the surface in front of it. `None` when
+    /// the pixel measured nothing, `point` lies outside the image or behind the camera, or
+    /// before the first frame.
+    #[must_use]
+    pub fn surface_on_sight(
+        &self,
+        point: &nalgebra::Vector3<f64>,
+    ) -> Option<nalgebra::Vector3<f64>> {
+        let camera = self.camera.as_ref()?;
+        let p = camera.to_camera(point);
+        let (u, v) = camera.project(&p)?;
+        let (u, v) = (u.floor(), v.floor());
+        if !(u >= 0.0 && v >= 0.0 && u < f64::from(self.width) && v < f64::from(self.height)) {
+            return None;
+        }
+        let (u, v) = (u as u32, v as u32);
+        let leaf = self.levels[0];
+        let t = (((v >> LEAF_SHIFT) * leaf.w + (u >> LEAF_SHIFT)) * LEAF * LEAF
+            + (v & (LEAF - 1)) * LEAF
+            + (u & (LEAF - 1))) as usize;
+        let raw = self.tiles[t];
+        (raw != 0).then(|| camera.to_base(&(p * (f64::from(raw) * camera.depth_scale_m() / p.z))))
+    }
+
     /// The distance of `query` to the last frame, exactly as
     /// [`reference_distance`](crate::reference_distance) computes it: `d_min_m` and
     /// `nearest` within 1e-9 m (`nearest` may name another pixel only when two tie within

@@ -26,7 +26,10 @@ fn every_scenario_builds_its_variants_over_the_default_configuration() {
     base.scenario.random_runs = 7;
     let scenarios = Scenarios::new(&base, options(ControllerKind::Dls, 9)).unwrap();
     let expected: [(&str, &[&str]); 8] = [
-        ("holding", &["pivoting-off", "pivoting-on", "stretched"]),
+        (
+            "holding",
+            &["pivoting-off", "pivoting-on", "occluded", "stretched"],
+        ),
         ("link-aimed", &["forearm-tcp", "forearm-whole-body"]),
         ("tracking", &["speed-30", "speed-100"]),
         ("tracking-repulsion", &["one", "two"]),
@@ -72,10 +75,10 @@ fn every_scenario_builds_its_variants_over_the_default_configuration() {
             .iter()
             .all(|r| r.stages.apf.repulsion == RepulsionMode::Tcp));
     }
-    assert!(holding[..2]
+    assert!(holding[..3]
         .iter()
         .all(|r| r.stages.apf.repulsion == RepulsionMode::Tcp));
-    assert_eq!(holding[2].stages.apf.repulsion, RepulsionMode::WholeBody);
+    assert_eq!(holding[3].stages.apf.repulsion, RepulsionMode::WholeBody);
     let link = run("link-aimed");
     assert_eq!(link[0].stages.apf.repulsion, RepulsionMode::Tcp);
     assert_eq!(link[1].stages.apf.repulsion, RepulsionMode::WholeBody);

@@ -146,12 +146,13 @@ fn held_scenes_aim_at_the_nearest_part_and_shadow_nothing() {
     for robot in ["ur10e", "supsi"] {
         let base = base(robot);
         let holding = runs(&base, "holding");
-        assert_eq!(holding.len(), 3);
-        for spec in &holding {
+        assert_eq!(holding.len(), 4);
+        // `holding/occluded` shadows the upper arm on purpose (tests/cameras.rs).
+        for spec in holding.iter().filter(|s| s.name != "holding/occluded") {
             check(spec, tcp_of(spec), 0.08);
         }
         // The stretched hold: |f(q3)| = sin 35°, the sphere on the base side of the TCP.
-        let stretched = &holding[2];
+        let stretched = &holding[3];
         let model = dapf_pipeline::load_model(&stretched.stages.robot, None).unwrap();
         let mut ws = Workspace::new(&model);
         forward_kinematics(&model, &mut ws, &stretched.stages.task.home).unwrap();

@@ -126,8 +126,10 @@ pub struct Renderer {
     /// Ray direction x per column, y per row (z = 1).
     ray_x: Vec<f64>,
     ray_y: Vec<f64>,
-    /// Nearest hit depth per pixel, m (`z_limit` = none).
+    /// Nearest hit depth per pixel, m (`z_limit` = none); `z_limit` outside `drawn`.
     z_buffer: Vec<f32>,
+    /// The bounding box of the rectangles the last render cast rays in (`None`: none).
+    drawn: Option<Rect>,
     /// Depths at or beyond this read 0: min(max range, the largest depth a u16 holds).
     z_limit: f32,
     /// Base frame → camera frame rotation.
@@ -165,6 +167,7 @@ impl Renderer {
             ray_x,
             ray_y,
             z_buffer: vec![z_limit; width * height],
+            drawn: None,
             z_limit,
             rot_cam_base: camera.pose().rotation.matrix().transpose(),
         }
@@ -212,7 +215,12 @@ impl Renderer {
             mut labels,
         } = out;
 
-        self.z_buffer.fill(self.z_limit);
+        // Only the last frame's rectangles hold hits.
+        if let Some(r) = self.drawn.take() {
+            for v in r.v0..=r.v1 {
+                self.z_buffer[v * self.width + r.u0..=v * self.width + r.u1].fill(self.z_limit);
+            }
+        }
         if let Some(l) = labels.as_deref_mut() {
             l.fill(0);
         }
@@ -229,6 +237,7 @@ impl Renderer {
             let Some(rect) = self.rect(slopes) else {
                 continue;
             };
+            self.drawn = Some(self.drawn.map_or(rect, |d| d.union(rect)));
             let mut target = Target {
                 z: &mut self.z_buffer,
                 color: color.as_deref_mut(),
@@ -249,14 +258,28 @@ impl Renderer {
             }
         }
 
+        // Outside `drawn` the z-buffer is `z_limit`: depth 0.
+        let Some(r) = self.drawn else {
+            depth.fill(0);
+            return Ok(());
+        };
         let inv_scale = (1.0 / self.camera.depth_scale_m()) as f32;
         let z_limit = self.z_limit;
-        for (d, &z) in depth.iter_mut().zip(&self.z_buffer) {
-            *d = if z < z_limit {
-                (z * inv_scale + 0.5).clamp(1.0, 65535.0) as u16
-            } else {
-                0
-            };
+        let w = self.width;
+        depth[..r.v0 * w].fill(0);
+        depth[(r.v1 + 1) * w..].fill(0);
+        for v in r.v0..=r.v1 {
+            let row = v * w..(v + 1) * w;
+            let (z, d) = (&self.z_buffer[row.clone()], &mut depth[row]);
+            d[..r.u0].fill(0);
+            d[r.u1 + 1..].fill(0);
+            for (d, &z) in d[r.u0..=r.u1].iter_mut().zip(&z[r.u0..=r.u1]) {
+                *d = if z < z_limit {
+                    (z * inv_scale + 0.5).clamp(1.0, 65535.0) as u16
+                } else {
+                    0
+                };
+            }
         }
         Ok(())
     }
@@ -345,6 +368,18 @@ struct Rect {
     u1: usize,
     v0: usize,
     v1: usize,
+}
+
+impl Rect {
+    /// The bounding box of both.
+    fn union(self, other: Rect) -> Rect {
+        Rect {
+            u0: self.u0.min(other.u0),
+            u1: self.u1.max(other.u1),
+            v0: self.v0.min(other.v0),
+            v1: self.v1.max(other.v1),
+        }
+    }
 }
 
 /// Exact slope bounds of a sphere wholly in front of the near plane (its tangent planes
@@ -681,4 +716,71 @@ fn search(
         }
     }
     None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::shape::{BoxShape, Capsule, Sphere};
+    use dapf_depth_space::{Frame, Intrinsics};
+
+    fn objects(k: usize) -> Vec<SceneObject> {
+        let t = k as f64;
+        let mut out = vec![
+            SceneObject::new(
+                Shape::Sphere(Sphere {
+                    center: [-0.4 + 0.3 * t, 0.1, 1.5],
+                    radius: 0.2,
+                }),
+                [0, 255, 0],
+                1,
+            ),
+            SceneObject::new(
+                Shape::Capsule(Capsule {
+                    a: [0.2, -0.3 + 0.2 * t, 2.0],
+                    b: [0.5, 0.3, 2.5],
+                    radius: 0.1,
+                }),
+                [255, 0, 0],
+                2,
+            ),
+        ];
+        if k == 1 {
+            out.push(SceneObject::new(
+                Shape::Box(BoxShape::axis_aligned([0.0, 0.0, 3.0], [4.0, 4.0, 0.1])),
+                [9, 9, 9],
+                3,
+            ));
+        }
+        out
+    }
+
+    #[test]
+    fn a_frame_after_others_is_the_frame_alone() {
+        let intrinsics = Intrinsics {
+            fx: 300.0,
+            fy: 300.0,
+            cx: 160.0,
+            cy: 120.0,
+            width: 320,
+            height: 240,
+        };
+        let camera = Camera::new(intrinsics, Frame::identity(), 0.001).unwrap();
+        let mut reused = Renderer::new(&camera);
+        let n = 320 * 240;
+        for k in [0, 1, 2, 3, 0, 2] {
+            let (mut got, mut want) = (vec![7u16; n], vec![0u16; n]);
+            reused
+                .render(&objects(k), RenderTarget::depth(&mut got))
+                .unwrap();
+            Renderer::new(&camera)
+                .render(&objects(k), RenderTarget::depth(&mut want))
+                .unwrap();
+            assert!(got == want, "frame {k}");
+            assert!(want.iter().any(|&d| d != 0), "frame {k}");
+        }
+        let mut got = vec![7u16; n];
+        reused.render(&[], RenderTarget::depth(&mut got)).unwrap();
+        assert!(got.iter().all(|&d| d == 0));
+    }
 }

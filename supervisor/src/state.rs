@@ -576,7 +576,15 @@ mod tests {
         })
         .unwrap();
         drop(lock);
-        let held = paths.is_locked().unwrap();
+        // Another test of this binary may fork at any moment, and its child holds a copy
+        // of every open descriptor until it execs (which closes the close-on-exec lock
+        // file): wait that out. A lock the spawned `sleep` inherited stays for its 30 s.
+        let since = Instant::now();
+        let mut held = paths.is_locked().unwrap();
+        while held && since.elapsed() < Duration::from_secs(2) {
+            std::thread::sleep(Duration::from_millis(10));
+            held = paths.is_locked().unwrap();
+        }
         nix::sys::signal::kill(child, nix::sys::signal::Signal::SIGKILL).unwrap();
         nix::sys::wait::waitpid(child, None).unwrap();
         assert!(!held, "the child keeps the supervisor's lock");

@@ -20,14 +20,7 @@ use serde_json::Value;
 
 /// Only `[supervisor]` is templated: the test writes `config/two-cameras.toml` itself.
 const CONFIG: &str = "[supervisor]\nstate_dir = \"{state}\"\niceoryx2_prefix = \"{prefix}\"\n";
-const NAMES: [&str; 6] = [
-    "camera_front",
-    "camera_side",
-    "segmentation_front",
-    "segmentation_side",
-    "apf",
-    "driver",
-];
+const NAMES: [&str; 6] = common::system::TWO_CAMERA_PROCESSES;
 
 fn all_healthy(status: &Value) -> bool {
     NAMES

@@ -47,14 +47,6 @@ use serde_json::Value;
 
 const CONFIG: &str = "[supervisor]\nstate_dir = \"{state}\"\niceoryx2_prefix = \"{prefix}\"\n";
 const NAMES: [&str; 4] = ["camera", "segmentation", "apf", "driver"];
-const TWO_CAMERAS: [&str; 6] = [
-    "camera_front",
-    "camera_side",
-    "segmentation_front",
-    "segmentation_side",
-    "apf",
-    "driver",
-];
 
 /// Clock ticks per second of `/proc/<pid>/stat` (`USER_HZ`, 100 on Linux).
 const USER_HZ: f64 = 100.0;
@@ -624,7 +616,7 @@ fn main() {
     if std::env::var("DAPF_BENCH_CAMERAS").map_or(true, |v| v != "0") {
         let two = Setup {
             file: "two-cameras.toml",
-            names: &TWO_CAMERAS,
+            names: &common::system::TWO_CAMERA_PROCESSES,
         };
         let phases = [
             ("1", phase(ONE_CAMERA, 500.0, seconds, false)),

@@ -15,6 +15,16 @@ use iceoryx2::prelude::*;
 
 use super::Instance;
 
+/// The processes of `config/two-cameras.toml`, in its start order.
+pub const TWO_CAMERA_PROCESSES: [&str; 6] = [
+    "camera_front",
+    "camera_side",
+    "segmentation_front",
+    "segmentation_side",
+    "apf",
+    "driver",
+];
+
 /// `config/default.toml` with `it`'s state directory and iceoryx2 prefix, and the TOML
 /// tables of `overrides` laid over it (a key in `overrides` replaces the default's).
 pub fn default_config_with(it: &Instance, overrides: &str) -> String {

@@ -136,6 +136,30 @@ pub enum ScenarioBuildError {
 }
 
 /// A sphere of the operator's colour.
+/// The direction with the highest `score` among directions every 5° in azimuth and
+/// elevation (−90° … 90°), with its score; `score` leaves a direction out with `None`. The
+/// first best on ties.
+fn best_direction(
+    mut score: impl FnMut(&Vector3<f64>) -> Option<f64>,
+) -> Option<(f64, Vector3<f64>)> {
+    let mut best: Option<(f64, Vector3<f64>)> = None;
+    for elevation in (-18..=18).map(|k| f64::from(k) * 5f64.to_radians()) {
+        for azimuth in (0..72).map(|k| f64::from(k) * 5f64.to_radians()) {
+            let dir = Vector3::new(
+                elevation.cos() * azimuth.cos(),
+                elevation.cos() * azimuth.sin(),
+                elevation.sin(),
+            );
+            if let Some(v) = score(&dir) {
+                if best.is_none_or(|(b, _)| v > b) {
+                    best = Some((v, dir));
+                }
+            }
+        }
+    }
+    best
+}
+
 fn sphere(
     base: &OperatorConfig,
     radius_m: f64,
@@ -308,23 +332,10 @@ impl Scenarios {
     ) -> Result<Vector3<f64>, ScenarioBuildError> {
         let (camera, mut body) = self.sight(scene, stages)?;
         let body: Vec<BodyCapsule> = capsules(body.update(q));
-        let mut best: Option<(f64, Vector3<f64>)> = None;
-        for elevation in (-18..=18).map(|k| f64::from(k) * 5f64.to_radians()) {
-            for azimuth in (0..72).map(|k| f64::from(k) * 5f64.to_radians()) {
-                let dir = Vector3::new(
-                    elevation.cos() * azimuth.cos(),
-                    elevation.cos() * azimuth.sin(),
-                    elevation.sin(),
-                );
-                if dir.angle(preferred) > max_angle {
-                    continue;
-                }
-                let margin = approach_margin(&body, &camera, target, &dir, rules);
-                if best.is_none_or(|(m, _)| margin > m) {
-                    best = Some((margin, dir));
-                }
-            }
-        }
+        let best = best_direction(|dir| {
+            (dir.angle(preferred) <= max_angle)
+                .then(|| approach_margin(&body, &camera, target, dir, rules))
+        });
         match best {
             Some((margin, dir)) if margin > 0.0 => Ok(dir),
             best => Err(ScenarioBuildError::Task {
@@ -364,26 +375,14 @@ impl Scenarios {
             ..*rules
         };
         let nearest = rules.centre_range_m.0;
-        let mut best: Option<(f64, Vector3<f64>)> = None;
-        for elevation in (-18..=18).map(|k| f64::from(k) * 5f64.to_radians()) {
-            for azimuth in (0..72).map(|k| f64::from(k) * 5f64.to_radians()) {
-                let dir = Vector3::new(
-                    elevation.cos() * azimuth.cos(),
-                    elevation.cos() * azimuth.sin(),
-                    elevation.sin(),
-                );
-                if approach_margin(&body, &camera, target, &dir, &relaxed) <= 0.0 {
-                    continue;
-                }
+        let best = best_direction(|dir| {
+            (approach_margin(&body, &camera, target, dir, &relaxed) > 0.0).then(|| {
                 let centre = target + dir * nearest;
-                let share = upper_arm.map_or(0.0, |k| {
+                upper_arm.map_or(0.0, |k| {
                     shadowed_share(&body[k], &eye, &centre, rules.radius_m)
-                });
-                if best.is_none_or(|(s, _)| share > s) {
-                    best = Some((share, dir));
-                }
-            }
-        }
+                })
+            })
+        });
         match best {
             Some((share, dir)) if share >= 0.25 => Ok(dir),
             best => Err(ScenarioBuildError::Task {

@@ -1,6 +1,8 @@
 //! The simulated depth + colour camera: the configured static scene, the robot at the
 //! latest joint state and the operator at scenario time, ray-cast by [`dapf_scene::Renderer`]
-//! into caller-owned buffers, then depth noise and disparity quantisation.
+//! into caller-owned buffers, then depth noise and disparity quantisation. The camera does
+//! not move, so the static scene is drawn once, as the renderer's backdrop, and each frame
+//! casts only the rays of the robot and the operator.
 
 use dapf_depth_space::Camera;
 use dapf_kinematics::{BodyModel, Model};
@@ -163,8 +165,7 @@ pub struct SimCamera {
     noise: Option<DepthNoise>,
     /// Disparity quantisation, indexed by depth unit (`None`: off).
     quantise: Option<Box<[u16]>>,
-    statics: Vec<SceneObject>,
-    /// This frame's objects; capacity for statics + robot + operator.
+    /// This frame's objects (over the static backdrop); capacity for robot + operator.
     scene: Vec<SceneObject>,
     robot: Option<RobotBody>,
     operator: Operator,
@@ -187,7 +188,8 @@ impl SimCamera {
             max_range_m: cfg.max_range_m,
             ..RenderConfig::default()
         };
-        let renderer = Renderer::with_config(&camera, render).map_err(CameraBuildError::Render)?;
+        let mut renderer =
+            Renderer::with_config(&camera, render).map_err(CameraBuildError::Render)?;
         let n = &cfg.noise;
         let noise = if n.sigma_at_1m_m > 0.0 || n.dropout > 0.0 {
             Some(DepthNoise::new(n.depth_noise()).map_err(CameraBuildError::Noise)?)
@@ -206,14 +208,14 @@ impl SimCamera {
         };
         let operator = Operator::new(&cfg.operator).map_err(CameraBuildError::Operator)?;
         let statics: Vec<SceneObject> = cfg.objects.iter().map(|o| o.scene_object()).collect();
+        renderer.set_backdrop(&statics);
         let robot_objects = robot.as_ref().map_or(0, |r| r.objects().len());
-        let scene = Vec::with_capacity(statics.len() + robot_objects + 2);
+        let scene = Vec::with_capacity(robot_objects + 2);
         Ok(Self {
             camera,
             renderer,
             noise,
             quantise,
-            statics,
             scene,
             robot,
             operator,
@@ -262,7 +264,6 @@ impl SimCamera {
             });
         }
         self.scene.clear();
-        self.scene.extend_from_slice(&self.statics);
         let robot_drawn = match (self.robot.as_mut(), q) {
             (Some(body), Some(q)) => {
                 self.scene.extend_from_slice(body.update(q));

@@ -16,6 +16,12 @@
 //! Every shape is convex, so a ray meets it in one interval [t_in, t_out]; the visible depth
 //! is t_in, or t_out when t_in lies before the near plane (the shape is then seen cut open,
 //! as a real camera inside an object would see its inner surface).
+//!
+//! A fixed camera sees the static part of a scene the same in every frame:
+//! [`Renderer::set_backdrop`] draws it once, and every later [`render`](Renderer::render)
+//! starts from that picture instead of an empty one and casts only the rays of the objects
+//! it is given. The result is the same, pixel for pixel, as drawing the backdrop's objects
+//! first and the frame's after them.
 
 use dapf_depth_space::Camera;
 use nalgebra::{Matrix3, Vector3};
@@ -134,6 +140,17 @@ pub struct Renderer {
     z_limit: f32,
     /// Base frame → camera frame rotation.
     rot_cam_base: Matrix3<f64>,
+    /// What every frame starts from; `None`: nothing (depth 0, the background colour).
+    backdrop: Option<Box<Backdrop>>,
+}
+
+/// The picture of the static objects ([`Renderer::set_backdrop`]), full-size buffers.
+#[derive(Clone, Debug)]
+struct Backdrop {
+    z: Vec<f32>,
+    depth: Vec<u16>,
+    color: Vec<u8>,
+    labels: Vec<u8>,
 }
 
 impl Renderer {
@@ -170,7 +187,42 @@ impl Renderer {
             drawn: None,
             z_limit,
             rot_cam_base: camera.pose().rotation.matrix().transpose(),
+            backdrop: None,
         }
+    }
+
+    /// Draws `objects` once as what every later frame starts from, so that
+    /// [`render`](Self::render) casts only the rays of the objects it is then given (the
+    /// static scene of a fixed camera). `render(b)` after `set_backdrop(a)` writes exactly
+    /// what `render(a ++ b)` writes without a backdrop. An empty `objects` removes the
+    /// backdrop. Allocates the backdrop's buffers (depth, colour, labels, z).
+    pub fn set_backdrop(&mut self, objects: &[SceneObject]) {
+        self.backdrop = None;
+        self.drawn = None;
+        self.z_buffer.fill(self.z_limit);
+        if objects.is_empty() {
+            return;
+        }
+        let n = self.width * self.height;
+        let mut b = Backdrop {
+            z: Vec::new(),
+            depth: vec![0; n],
+            color: vec![0; 3 * n],
+            labels: vec![0; n],
+        };
+        self.render(
+            objects,
+            RenderTarget {
+                depth: &mut b.depth,
+                color: Some(&mut b.color),
+                labels: Some(&mut b.labels),
+            },
+        )
+        .expect("the buffers have the image size");
+        // From here on the z-buffer outside `drawn` is the backdrop's.
+        b.z = self.z_buffer.clone();
+        self.drawn = None;
+        self.backdrop = Some(Box::new(b));
     }
 
     /// The camera.
@@ -215,18 +267,31 @@ impl Renderer {
             mut labels,
         } = out;
 
-        // Only the last frame's rectangles hold hits.
+        // Only the last frame's rectangles hold hits of their own.
+        let backdrop = self.backdrop.as_deref();
         if let Some(r) = self.drawn.take() {
             for v in r.v0..=r.v1 {
-                self.z_buffer[v * self.width + r.u0..=v * self.width + r.u1].fill(self.z_limit);
+                let row = v * self.width + r.u0..=v * self.width + r.u1;
+                match backdrop {
+                    Some(b) => self.z_buffer[row.clone()].copy_from_slice(&b.z[row]),
+                    None => self.z_buffer[row].fill(self.z_limit),
+                }
             }
         }
         if let Some(l) = labels.as_deref_mut() {
-            l.fill(0);
+            match backdrop {
+                Some(b) => l.copy_from_slice(&b.labels),
+                None => l.fill(0),
+            }
         }
         if let Some(c) = color.as_deref_mut() {
-            for px in c.chunks_exact_mut(3) {
-                px.copy_from_slice(&self.config.background_bgr);
+            match backdrop {
+                Some(b) => c.copy_from_slice(&b.color),
+                None => {
+                    for px in c.chunks_exact_mut(3) {
+                        px.copy_from_slice(&self.config.background_bgr);
+                    }
+                }
             }
         }
 
@@ -258,21 +323,26 @@ impl Renderer {
             }
         }
 
-        // Outside `drawn` the z-buffer is `z_limit`: depth 0.
+        // Outside `drawn` the z-buffer is the backdrop's (or `z_limit`: depth 0).
+        let backdrop = self.backdrop.as_deref();
+        let keep = |d: &mut [u16], at: usize| match backdrop {
+            Some(b) => d.copy_from_slice(&b.depth[at..at + d.len()]),
+            None => d.fill(0),
+        };
         let Some(r) = self.drawn else {
-            depth.fill(0);
+            keep(depth, 0);
             return Ok(());
         };
         let inv_scale = (1.0 / self.camera.depth_scale_m()) as f32;
         let z_limit = self.z_limit;
         let w = self.width;
-        depth[..r.v0 * w].fill(0);
-        depth[(r.v1 + 1) * w..].fill(0);
+        keep(&mut depth[..r.v0 * w], 0);
+        keep(&mut depth[(r.v1 + 1) * w..], (r.v1 + 1) * w);
         for v in r.v0..=r.v1 {
             let row = v * w..(v + 1) * w;
             let (z, d) = (&self.z_buffer[row.clone()], &mut depth[row]);
-            d[..r.u0].fill(0);
-            d[r.u1 + 1..].fill(0);
+            keep(&mut d[..r.u0], v * w);
+            keep(&mut d[r.u1 + 1..], v * w + r.u1 + 1);
             for (d, &z) in d[r.u0..=r.u1].iter_mut().zip(&z[r.u0..=r.u1]) {
                 *d = if z < z_limit {
                     (z * inv_scale + 0.5).clamp(1.0, 65535.0) as u16
@@ -782,5 +852,73 @@ mod tests {
         let mut got = vec![7u16; n];
         reused.render(&[], RenderTarget::depth(&mut got)).unwrap();
         assert!(got.iter().all(|&d| d == 0));
+    }
+
+    /// Three buffers of one frame.
+    fn frame(renderer: &mut Renderer, objects: &[SceneObject]) -> (Vec<u16>, Vec<u8>, Vec<u8>) {
+        let n = renderer.width * renderer.height;
+        let (mut depth, mut color, mut labels) = (vec![7u16; n], vec![7u8; 3 * n], vec![7u8; n]);
+        renderer
+            .render(
+                objects,
+                RenderTarget {
+                    depth: &mut depth,
+                    color: Some(&mut color),
+                    labels: Some(&mut labels),
+                },
+            )
+            .unwrap();
+        (depth, color, labels)
+    }
+
+    #[test]
+    fn a_backdrop_gives_the_frame_of_all_objects() {
+        let intrinsics = Intrinsics {
+            fx: 300.0,
+            fy: 300.0,
+            cx: 160.0,
+            cy: 120.0,
+            width: 320,
+            height: 240,
+        };
+        let camera = Camera::new(intrinsics, Frame::identity(), 0.001).unwrap();
+        let config = RenderConfig {
+            background_bgr: [1, 2, 3],
+            ..RenderConfig::default()
+        };
+        // A wall behind, and a sphere the moving objects pass in front of and behind.
+        let statics = [
+            SceneObject::new(
+                Shape::Box(BoxShape::axis_aligned([0.3, 0.0, 2.2], [1.5, 1.0, 0.1])),
+                [9, 9, 9],
+                7,
+            ),
+            SceneObject::new(
+                Shape::Sphere(Sphere {
+                    center: [-0.2, 0.2, 1.8],
+                    radius: 0.3,
+                }),
+                [0, 0, 200],
+                8,
+            ),
+        ];
+        let mut backdrop = Renderer::with_config(&camera, config).unwrap();
+        backdrop.set_backdrop(&statics);
+        let mut plain = Renderer::with_config(&camera, config).unwrap();
+        for k in [0, 1, 2, 3, 1, 0] {
+            let all: Vec<SceneObject> = statics.iter().cloned().chain(objects(k)).collect();
+            let want = frame(&mut plain, &all);
+            assert!(frame(&mut backdrop, &objects(k)) == want, "frame {k}");
+            // Some of the wall, of the sphere and of a moving object are all in view.
+            for label in [1, 7, 8] {
+                assert!(want.2.contains(&label), "frame {k}: label {label}");
+            }
+        }
+        assert!(frame(&mut backdrop, &[]) == frame(&mut plain, &statics));
+        // Removing the backdrop gives the empty frame again.
+        backdrop.set_backdrop(&[]);
+        let (depth, color, labels) = frame(&mut backdrop, &[]);
+        assert!(depth.iter().all(|&d| d == 0) && labels.iter().all(|&l| l == 0));
+        assert!(color.chunks(3).all(|c| c == [1, 2, 3]));
     }
 }

@@ -1,8 +1,10 @@
 //! The whole pipeline, end to end: `dapf start` on `config/default.toml` (with its own
 //! state directory and iceoryx2 prefix, the scripted operator standing where the task's
-//! reference path would run into them, and a 1.5 s restart back-off for the apf process) starts the real camera, segmentation, apf
-//! and driver processes. From the published joint states, the camera frames' scenario
-//! time and the configured scene, the test proves that
+//! reference path would run into them, and a 1.5 s restart back-off for the apf process)
+//! starts the real camera, segmentation, apf and driver processes; the same again on
+//! `config/two-cameras.toml` (a camera and a segmentation process per camera, the APF
+//! fusing both). From the published joint states, the (first) camera's frames' scenario
+//! time and the configured scene, each test proves that
 //!
 //! - the reference task alone would come closer to the operator than the safety distance
 //!   (so avoidance is needed), while the robot, with the product's default controller
@@ -23,7 +25,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use common::system::{default_config_with, joint_reader, recorder};
+use common::system::{joint_reader, recorder, shipped_config_with};
 use common::Instance;
 use dapf_camera::{CameraConfig, FrameOut, Operator, ReplaySource, SourceKind};
 use dapf_driver::{DriverConfig, Task, TaskConfig};
@@ -35,8 +37,9 @@ use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use serde_json::Value;
 
-/// Only `[supervisor]` is templated: the test writes `config/default.toml` itself.
+/// Only `[supervisor]` is templated: each test writes its configuration itself.
 const CONFIG: &str = "[supervisor]\nstate_dir = \"{state}\"\niceoryx2_prefix = \"{prefix}\"\n";
+/// The processes of `config/default.toml`.
 const NAMES: [&str; 4] = ["camera", "segmentation", "apf", "driver"];
 
 /// A 1.5 s restart back-off for the apf process (so that the whole stop can be seen), and
@@ -70,6 +73,8 @@ fn scenario_time(frames: &[(u64, u64)], rate_hz: f64, stamp_ns: u64) -> Option<f
 
 struct Scene {
     model: Model,
+    /// The first camera: its name (`""` for `[camera]`) and configuration.
+    camera_name: String,
     camera: CameraConfig,
     driver: DriverConfig,
     task_cfg: TaskConfig,
@@ -81,9 +86,13 @@ impl Scene {
             dapf_config::Config::load(&it.config, &dapf_scenario::SCHEMAS).expect("test config");
         let section =
             |name: &str| toml::Value::Table(config.sections.get(name).cloned().unwrap_or_default());
+        let first = dapf_pipeline::cameras(&config.sections)
+            .expect("cameras")
+            .swap_remove(0);
         Self {
             model: builtin("ur10e").expect("ur10e"),
-            camera: section("camera").try_into().expect("[camera]"),
+            camera_name: first.name,
+            camera: first.config,
             driver: section("driver").try_into().expect("[driver]"),
             task_cfg: section("task").try_into().expect("[task]"),
         }
@@ -100,18 +109,23 @@ fn driver_loops(status: &Value) -> f64 {
         .unwrap_or(0.0)
 }
 
-/// `dapf camera record` writes frames of the running camera that the replay source plays
-/// back: the size of the camera, with the scene (a fifth of the view) in depth.
-fn record_and_replay(it: &Instance, camera: &CameraConfig) {
+/// `dapf camera record` writes frames of the running camera `name` (`""`: `[camera]`)
+/// that the replay source plays back: the size of the camera, with the scene (a fifth of
+/// the view) in depth.
+fn record_and_replay(it: &Instance, name: &str, camera: &CameraConfig) {
     let dir = it.dir.join("recorded");
-    let out = it.dapf(&[
+    let mut args = vec![
         "camera",
         "record",
         "--frames",
         "3",
         "--out",
         dir.to_str().expect("utf-8 path"),
-    ]);
+    ];
+    if !name.is_empty() {
+        args.extend(["--camera", name]);
+    }
+    let out = it.dapf(&args);
     assert!(out.status.success(), "{}", common::text(&out.stderr));
     let mut replay_cfg = camera.clone();
     replay_cfg.source = SourceKind::Replay;
@@ -133,8 +147,27 @@ fn record_and_replay(it: &Instance, camera: &CameraConfig) {
 #[test]
 fn the_pipeline_avoids_the_operator_completes_the_task_and_stops_without_apf() {
     let it = Instance::new("pipeline");
-    it.write_config(&default_config_with(&it, SCENARIO));
-    let scene = Scene::load(&it);
+    it.write_config(&shipped_config_with("default.toml", &it, SCENARIO));
+    run(&it, &NAMES);
+}
+
+#[test]
+fn the_two_camera_pipeline_does_the_same() {
+    let it = Instance::new("pipeline2");
+    it.write_config(&shipped_config_with("two-cameras.toml", &it, SCENARIO));
+    run(&it, &common::system::TWO_CAMERA_PROCESSES);
+}
+
+/// The whole test on the instance's configuration, whose processes are `names` (the first
+/// a camera process, the last the driver).
+fn run(it: &Instance, names: &[&str]) {
+    let scene = Scene::load(it);
+    let camera_row = names[0];
+    // Every camera fused: the APF is not left on part of them.
+    let fused = |s: &Value| {
+        let apf = Instance::row(s, "apf");
+        apf["state"] == "healthy" && apf["cameras_partial"] == false
+    };
     let arm = dapf_kinematics::BodyModel::builtin("ur10e", &scene.model).expect("ur10e body");
     let mut body =
         RobotBody::new(&scene.model, &arm, 0.0, scene.camera.robot.color_bgr).expect("body");
@@ -158,17 +191,19 @@ fn the_pipeline_avoids_the_operator_completes_the_task_and_stops_without_apf() {
     it.start();
     let begin = Instant::now();
     // Frame services take one observer besides their consumer: record first.
-    record_and_replay(&it, &scene.camera);
+    record_and_replay(it, &scene.camera_name, &scene.camera);
     let stop = Arc::new(AtomicBool::new(false));
-    let rec = recorder(&it.prefix, stop.clone(), true);
+    let depth = dapf_ipc_types::services::CameraServices::of(&scene.camera_name).depth;
+    let rec = recorder(&it.prefix, stop.clone(), Some(&depth));
+    it.wait_for("the cameras fused", fused);
     // The operator comes (3 s) and goes (15 s); two loops take about 28 s undisturbed.
     let status = it.wait_for_within("two task loops", Duration::from_secs(120), |s| {
-        driver_loops(s) >= 2.0 && Instance::row(s, "camera")["probe"].as_f64() > Some(16.0)
+        driver_loops(s) >= 2.0 && Instance::row(s, camera_row)["probe"].as_f64() > Some(16.0)
     });
     println!(
-        "two loops after {:.1} s; camera at t = {:.1} s",
+        "two loops after {:.1} s; {camera_row} at t = {:.1} s",
         begin.elapsed().as_secs_f64(),
-        Instance::row(&status, "camera")["probe"]
+        Instance::row(&status, camera_row)["probe"]
     );
 
     // Kill the apf process while the robot moves fast.

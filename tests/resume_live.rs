@@ -60,7 +60,11 @@ fn a_frozen_camera_slows_the_arm_and_it_resumes_at_the_planned_speed() {
 
     it.start();
     let stop = Arc::new(AtomicBool::new(false));
-    let rec = recorder(&it.prefix, stop.clone(), true);
+    let rec = recorder(
+        &it.prefix,
+        stop.clone(),
+        Some(dapf_ipc_types::services::CAMERA_DEPTH),
+    );
     let mut joints = joint_reader(&it.prefix);
     let mut freezes = Vec::new();
     for hold in [Duration::from_millis(250), Duration::from_millis(500)] {

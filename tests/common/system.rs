@@ -84,19 +84,21 @@ fn node(prefix: &str) -> Node<ipc::Service> {
 }
 
 /// Subscribes to the joint states (every one), the APF commands (every one) and, with
-/// `frames`, the camera frames of the instance, and records them until `stop` is set.
-/// Without `frames` it takes no frame subscriber slot (a recorder may need it).
-pub fn recorder(prefix: &str, stop: Arc<AtomicBool>, frames: bool) -> JoinHandle<Record> {
+/// `frames` (a depth service, e.g. [`services::CAMERA_DEPTH`]), that camera's frames, and
+/// records them until `stop` is set. Without `frames` it takes no frame subscriber slot
+/// (a recorder may need it).
+pub fn recorder(prefix: &str, stop: Arc<AtomicBool>, frames: Option<&str>) -> JoinHandle<Record> {
     let prefix = prefix.to_owned();
+    let frames = frames.map(str::to_owned);
     std::thread::spawn(move || {
         let node = node(&prefix);
         let mut joints: QueueReader<JointState> =
             QueueReader::new(&node, services::ROBOT_JOINT_STATE, Trust::Any).expect("joint states");
         let mut commands: QueueReader<ApfCommand> =
             QueueReader::new(&node, services::APF_COMMAND, Trust::Any).expect("apf commands");
-        let mut camera: Option<LatestFrameReader<u16>> = frames.then(|| {
-            LatestFrameReader::new(&node, services::CAMERA_DEPTH, Trust::Any)
-                .expect("camera frames")
+        let mut camera: Option<LatestFrameReader<u16>> = frames.map(|service| {
+            LatestFrameReader::new(&node, &service, Trust::Any)
+                .unwrap_or_else(|e| panic!("{service}: {e:?}"))
         });
         let mut record = Record::default();
         while !stop.load(Ordering::Relaxed) {

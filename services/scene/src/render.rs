@@ -626,25 +626,17 @@ impl Intersect for CapsuleCam {
         // |t·d⊥ + e⊥|² = r²  ⇔  perp·t² + 2(d·e⊥)t + k_cyl = 0.
         let de = x * self.e_perp.x + row.de;
         let (t0, t1) = roots(perp, -de, self.k_cyl)?;
-        // Where the cylinder's entry and exit lie beyond an end, the end sphere's entry and
-        // exit stand in; each sphere is intersected once, and only when an end needs it.
-        let (s0, s1) = (dw * t0 + self.e_w, dw * t1 + self.e_w);
-        let cap_a = if s0 < 0.0 || s1 < 0.0 {
-            Some(sphere_a()?)
-        } else {
-            None
+        let end = |t: f64, pick: fn((f64, f64)) -> f64| {
+            let s = dw * t + self.e_w;
+            if s < 0.0 {
+                sphere_a().map(pick)
+            } else if s > self.len {
+                sphere_b().map(pick)
+            } else {
+                Some(t)
+            }
         };
-        let cap_b = if s0 > self.len || s1 > self.len {
-            Some(sphere_b()?)
-        } else {
-            None
-        };
-        let end = |s: f64, t: f64, pick: fn((f64, f64)) -> f64| match (cap_a, cap_b) {
-            (Some(a), _) if s < 0.0 => pick(a),
-            (_, Some(b)) if s > self.len => pick(b),
-            _ => t,
-        };
-        Some((end(s0, t0, |r| r.0), end(s1, t1, |r| r.1)))
+        Some((end(t0, |r| r.0)?, end(t1, |r| r.1)?))
     }
 }
 

@@ -12,7 +12,7 @@
 //! count.
 //!
 //! The heartbeat's frames are the camera frames segmented (frames/s, and camera frames
-//! never segmented because a newer one came first). The 2 ms poll is no deadline
+//! never segmented because a newer one came first). The 1 ms poll is no deadline
 //! ([`Deadline::PerFrame`]): a poll that finds no new frame is only a poll, and a frame is
 //! late when segmenting it takes longer than one camera frame period.
 
@@ -28,9 +28,9 @@ use iceoryx2::prelude::*;
 
 use crate::{apply_live_section, config_err, robot, ProcessError};
 
-/// How often the process looks for a new camera frame, ns (2 ms: a frame waits at most
-/// that long).
-pub const POLL_PERIOD_NS: u64 = 2_000_000;
+/// How often the process looks for a new camera frame, ns (1 ms: a frame waits at most
+/// that long; an empty poll costs about 20 µs).
+pub const POLL_PERIOD_NS: u64 = 1_000_000;
 
 type FramePublisher = Publisher<ipc::Service, [u16], FrameHeader>;
 

@@ -22,6 +22,10 @@
 //! A point that no camera covers has no bound; it gets the smallest distance any camera
 //! gives (the cautious choice, and with one camera exactly that camera's answer, as
 //! before fusion).
+//!
+//! The mean vector (eq. 5.10, asked for the TCP) is the costliest part of a query, and only
+//! the chosen camera's is used: with several cameras it is computed for that camera alone,
+//! once the choice is made.
 
 use dapf_depth_space::{DistanceQuery, PointDistance};
 
@@ -47,13 +51,18 @@ impl<'a> FusedField<'a> {
 
 impl DistanceField for FusedField<'_> {
     fn distance(&self, query: &DistanceQuery) -> PointDistance {
+        let n = self.fields.len();
+        // The choice needs no mean: it is asked of the chosen camera afterwards.
+        let nearest_only = DistanceQuery {
+            mean: query.mean && n == 1,
+            ..*query
+        };
         let mut d = [PointDistance::none(); MAX_CAMERAS];
         let mut covers = [false; MAX_CAMERAS];
         for (i, field) in self.fields.iter().enumerate() {
-            d[i] = field.distance(query);
+            d[i] = field.distance(&nearest_only);
             covers[i] = field.covers(query);
         }
-        let n = self.fields.len();
         // Camera `b`'s bound stands unless a nearer point another camera reports is one
         // the robot hides from `b`.
         let stands = |b: usize| {
@@ -77,9 +86,11 @@ impl DistanceField for FusedField<'_> {
             }
         }
         let cautious = (0..n).min_by(|&a, &b| d[a].d_min_m.total_cmp(&d[b].d_min_m));
-        bound
-            .or(cautious)
-            .map_or_else(PointDistance::none, |k| d[k])
+        match bound.or(cautious) {
+            None => PointDistance::none(),
+            Some(k) if query.mean && n > 1 => self.fields[k].distance(query),
+            Some(k) => d[k],
+        }
     }
 
     fn covers(&self, query: &DistanceQuery) -> bool {

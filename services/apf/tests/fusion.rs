@@ -184,7 +184,10 @@ fn the_fused_distance_is_the_largest_lower_bound() {
         } else {
             bounds.iter().copied().fold(f64::NEG_INFINITY, f64::max)
         };
-        assert_eq!(fused.distance(&q).d_min_m, expected, "{p:?}");
+        let f = fused.distance(&q);
+        assert_eq!(f.d_min_m, expected, "{p:?}");
+        // The nearest point, the mean vector and the count all come from the camera chosen.
+        assert!(answers.iter().any(|(_, d)| *d == f), "{p:?}: {f:?}");
         match bounds.len() {
             2 => covered_by_both += 1,
             1 => by_one += 1,

@@ -10,22 +10,12 @@
 //! ([`crate::FusedField`]). [`robot_hides`] tells whether the robot stands between a
 //! camera and a point another camera reports as an obstacle.
 
-use dapf_kinematics::WorldCapsule;
+use dapf_kinematics::{closest_on_segment, WorldCapsule};
 use nalgebra::Vector3;
 
 /// Added to every capsule's radius: the segmentation's robot filter removes a margin
 /// around the robot (`segmentation.robot.margin_m`, 0.03 m, and `dilate_px`), m.
 pub const SHADOW_MARGIN_M: f64 = 0.05;
-
-/// The point of segment `a`–`b` nearest to `p`.
-fn closest_on_segment(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> Vector3<f64> {
-    let ab = b - a;
-    let len2 = ab.norm_squared();
-    if len2 < 1e-18 {
-        return *a;
-    }
-    a + ab * ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
-}
 
 /// The point of segment `a`–`b` nearest to the line through `eye` along unit `u`.
 fn closest_to_line(

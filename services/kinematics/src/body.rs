@@ -65,6 +65,18 @@ pub struct BodyCapsule {
     pub radius_m: f64,
 }
 
+/// The point of segment `a`–`b` nearest to `p` (`a` when the segment is a point): a
+/// capsule's core point nearest to `p`.
+#[must_use]
+pub fn closest_on_segment(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> Vector3<f64> {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    if len2 < 1e-18 {
+        return *a;
+    }
+    a + ab * ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+}
+
 /// A capsule in the base frame ([`BodyModel::world_capsules`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct WorldCapsule {

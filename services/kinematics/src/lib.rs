@@ -42,8 +42,8 @@ mod study;
 mod urdf;
 
 pub use body::{
-    BodyBuildError, BodyCapsule, BodyFrame, BodyModel, BodyOverrides, ToolCapsule, WorldCapsule,
-    MAX_CAPSULES, TOOL_CAPSULE,
+    closest_on_segment, BodyBuildError, BodyCapsule, BodyFrame, BodyModel, BodyOverrides,
+    ToolCapsule, WorldCapsule, MAX_CAPSULES, TOOL_CAPSULE,
 };
 pub use decoupled::{
     DecoupleError, DecoupledDet, DecoupledModel, IkError, IkSolutions, Singularity, FACTOR_JOINTS,

@@ -5,6 +5,7 @@
 //! controller, would set the result).
 
 use dapf_depth_space::Camera;
+use dapf_kinematics::closest_on_segment;
 use dapf_scene::{SceneObject, Shape};
 use nalgebra::Vector3;
 
@@ -39,17 +40,6 @@ pub fn capsules(objects: &[SceneObject]) -> Vec<BodyCapsule> {
             Shape::Box(_) => None,
         })
         .collect()
-}
-
-/// The point of segment `a`–`b` nearest to `p`.
-#[must_use]
-pub fn closest_on_segment(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> Vector3<f64> {
-    let ab = b - a;
-    let len2 = ab.norm_squared();
-    if len2 < 1e-18 {
-        return *a;
-    }
-    a + ab * ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
 }
 
 /// What an approach must keep, m.

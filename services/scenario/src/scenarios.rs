@@ -32,16 +32,14 @@ use dapf_apf::{ControllerKind, RepulsionMode};
 use dapf_camera::{OperatorConfig, OperatorShape, Waypoint, PICK_AREA, PLACE_AREA, TABLE_TOP_Z};
 use dapf_depth_space::Camera;
 use dapf_driver::{Task, WaypointConfig};
-use dapf_kinematics::{forward_kinematics, roll_pitch_yaw, Frame, Model};
+use dapf_kinematics::{closest_on_segment, forward_kinematics, roll_pitch_yaw, Frame, Model};
 use dapf_scene::min_separation;
 use nalgebra::{Rotation3, Translation3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::{RunSection, StageConfigs};
-use crate::geometry::{
-    approach_margin, capsules, closest_on_segment, shadowed_share, ApproachRules, BodyCapsule,
-};
+use crate::geometry::{approach_margin, capsules, shadowed_share, ApproachRules, BodyCapsule};
 use crate::runner::{robot_body, RunSpec};
 
 /// The scenario names, in the order `all` runs them.

@@ -1,5 +1,7 @@
 //! One default 640×480 frame (static scene + robot + person + noise and quantisation)
-//! beside the same frame without the robot and without noise (the baseline). docs/benchmarks.md
+//! beside two baselines: the same frame without the robot and without noise, and the
+//! frame's ray casting as it was before the static scene became the renderer's backdrop
+//! (every object, static ones included, cast per frame; no noise). docs/benchmarks.md
 //! budget: 25 % of one core at 30 Hz, i.e. 8.3 ms per frame.
 //!
 //! Criterion gives robust medians; a second pass times 300 single frames of each kind and
@@ -9,7 +11,8 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use dapf_camera::{CameraConfig, FrameOut, NoiseConfig, SimCamera};
+use dapf_camera::{CameraConfig, FrameOut, NoiseConfig, Operator, SimCamera};
+use dapf_scene::{RenderConfig, RenderTarget, Renderer, RobotBody, SceneObject};
 
 /// A working pose over the table, the arm in full view.
 const Q: [f64; 6] = [-0.6, -1.2, 1.5, -1.9, -1.57, 0.0];
@@ -68,12 +71,43 @@ fn bench(c: &mut Criterion) {
         full_cfg.pixels()
     );
 
+    // Every object of the frame, static ones included, cast per frame: the renderer
+    // without a backdrop.
+    let mut all: Vec<SceneObject> = full_cfg.objects.iter().map(|o| o.scene_object()).collect();
+    let mut robot = RobotBody::new(&model, &body, 0.0, full_cfg.robot.color_bgr).unwrap();
+    all.extend_from_slice(robot.update(&Q));
+    all.extend_from_slice(
+        Operator::new(&full_cfg.operator)
+            .unwrap()
+            .shapes_at(T_STANDING_S),
+    );
+    let render = RenderConfig {
+        max_range_m: full_cfg.max_range_m,
+        ..RenderConfig::default()
+    };
+    let mut every = Renderer::with_config(&full_cfg.camera().unwrap(), render).unwrap();
+    let mut cast_all = |buf: &mut Buffers| {
+        every
+            .render(
+                black_box(&all),
+                RenderTarget {
+                    depth: &mut buf.depth,
+                    color: Some(&mut buf.color),
+                    labels: None,
+                },
+            )
+            .unwrap()
+    };
+
     let mut g = c.benchmark_group("camera_640x480");
     g.bench_function("frame: static + robot + person + noise", |b| {
         b.iter(|| full.step(black_box(T_STANDING_S), Some(&Q), buf.out()))
     });
     g.bench_function("baseline: static + person, no robot, no noise", |b| {
         b.iter(|| base.step(black_box(T_STANDING_S), None, buf.out()))
+    });
+    g.bench_function("baseline: every object cast per frame, no noise", |b| {
+        b.iter(|| cast_all(&mut buf))
     });
     g.finish();
 
@@ -85,6 +119,9 @@ fn bench(c: &mut Criterion) {
     });
     report("baseline: no robot, no noise", || {
         let _ = black_box(base.step(black_box(T_STANDING_S), None, buf.out()).unwrap());
+    });
+    report("baseline: every object cast, no noise", || {
+        cast_all(&mut buf)
     });
 }
 

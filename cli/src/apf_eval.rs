@@ -4,9 +4,11 @@
 //! shapes (rendered into a depth image by the same renderer the simulated camera uses) or a
 //! 16-bit PNG depth image. The controller persists from line to line (its pivoting state
 //! sees successive lines as successive steps, 2 ms apart unless `t_ns` says otherwise).
+//! The parameters are `[apf]`'s defaults, or with `-c FILE` that file's `[apf]`, with the
+//! scene's `"params"` laid over them key by key.
 
 use std::collections::HashMap;
-use std::io::{BufRead, Write};
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -21,6 +23,7 @@ use dapf_scene::{RenderTarget, Renderer, SceneObject, Shape};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+use crate::input::each_stdin_line;
 use crate::pose::PoseJson;
 
 /// Arguments of `dapf apf`.
@@ -44,6 +47,38 @@ struct EvalArgs {
     /// Use the plain full-ROI distance scan instead of the preprocessed depth space.
     #[arg(long)]
     reference: bool,
+    /// A configuration whose `[apf]` the scenes' `"params"` are laid over (default: the
+    /// `[apf]` defaults).
+    #[arg(short = 'c', long = "config", value_name = "FILE")]
+    config: Option<PathBuf>,
+}
+
+/// The `[apf]` of `file` (validated with the configuration) as JSON, or an empty object.
+fn base_params(file: Option<&PathBuf>) -> Result<Value> {
+    let Some(file) = file else {
+        return Ok(Value::Object(Default::default()));
+    };
+    let config = dapf_config::Config::load(file, &dapf_scenario::SCHEMAS)?;
+    let apf = dapf_config::apf::check(&config.sections)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    Ok(serde_json::to_value(apf)?)
+}
+
+/// `over` laid over `base`: objects merged key by key, anything else replaced.
+fn lay_over(base: &mut Value, over: &Value) {
+    match (base, over) {
+        (Value::Object(base), Value::Object(over)) => {
+            for (key, value) in over {
+                match base.get_mut(key) {
+                    Some(slot) => lay_over(slot, value),
+                    None => {
+                        base.insert(key.clone(), value.clone());
+                    }
+                }
+            }
+        }
+        (base, over) => *base = over.clone(),
+    }
 }
 
 #[derive(Deserialize, Debug)]
@@ -148,20 +183,19 @@ pub fn run(args: ApfArgs) -> Result<ExitCode> {
     let mut controllers: HashMap<String, ApfController> = HashMap::new();
     let mut result = ApfOutput::default();
     let mut space: Option<DepthSpace> = None;
-    for (n, line) in std::io::stdin().lock().lines().enumerate() {
-        let line = line.context("reading stdin")?;
-        if line.trim().is_empty() {
-            continue;
-        }
-        let source = format!("stdin line {}", n + 1);
+    let base = base_params(eval.config.as_ref())?;
+    let mut step = 0u64;
+    each_stdin_line("scene", None, |source, line| {
+        let n = step;
+        step += 1;
         let scene: SceneJson =
-            serde_json::from_str(&line).with_context(|| format!("{source}: not a valid scene"))?;
-        let mut params: ApfSection = serde_json::from_value(if scene.params.is_null() {
-            Value::Object(Default::default())
-        } else {
-            scene.params.clone()
-        })
-        .with_context(|| format!("{source}: params"))?;
+            serde_json::from_str(line).with_context(|| format!("{source}: not a valid scene"))?;
+        let mut params = base.clone();
+        if !scene.params.is_null() {
+            lay_over(&mut params, &scene.params);
+        }
+        let mut params: ApfSection =
+            serde_json::from_value(params).with_context(|| format!("{source}: params"))?;
         if let Some(c) = scene.controller {
             params.controller = c;
         }
@@ -169,7 +203,7 @@ pub fn run(args: ApfArgs) -> Result<ExitCode> {
             .validate(6)
             .with_context(|| format!("{source}: params"))?;
         let camera = camera(&scene.camera).with_context(|| format!("{source}: camera"))?;
-        let depth = depth_image(&scene, &camera).with_context(|| source.clone())?;
+        let depth = depth_image(&scene, &camera).with_context(|| source.to_owned())?;
         let image = DepthImage::new(
             camera.intrinsics().width,
             camera.intrinsics().height,
@@ -197,7 +231,7 @@ pub fn run(args: ApfArgs) -> Result<ExitCode> {
         };
         let field: &dyn DistanceField = if eval.reference { &reference } else { &*space };
         let input = ApfInput {
-            t_ns: scene.t_ns.unwrap_or(n as u64 * 2_000_000),
+            t_ns: scene.t_ns.unwrap_or(n * 2_000_000),
             q: &scene.q,
             dq: &scene.dq,
             scene: if scene.scene_unknown {
@@ -208,7 +242,7 @@ pub fn run(args: ApfArgs) -> Result<ExitCode> {
         };
         controller
             .step(&params, &input, &mut result)
-            .with_context(|| source.clone())?;
+            .with_context(|| source.to_owned())?;
         if eval.json {
             writeln!(
                 out,
@@ -218,7 +252,8 @@ pub fn run(args: ApfArgs) -> Result<ExitCode> {
         } else {
             write_text(&mut out, &result)?;
         }
-    }
+        Ok(())
+    })?;
     out.flush()?;
     Ok(ExitCode::SUCCESS)
 }
@@ -283,8 +318,8 @@ fn write_text(out: &mut dyn Write, o: &ApfOutput) -> Result<()> {
     };
     writeln!(
         out,
-        "controller    {:?}{}",
-        o.controller,
+        "controller    {}{}",
+        serde_json::to_value(o.controller)?.as_str().unwrap_or("?"),
         if o.scene_unknown {
             " (scene unknown)"
         } else {

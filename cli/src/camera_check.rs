@@ -39,13 +39,12 @@ use dapf_scene::{RenderConfig, RenderTarget, Renderer, RobotBody};
 use serde::Serialize;
 
 use crate::record::tool_node;
+use crate::exit::{NO, NO_INSTANCE};
 use crate::supervise::Instance;
 
 /// A frame is judged with a joint state at most this much older than its exposure, ns.
 pub(crate) const JOINT_MAX_AGE_NS: u64 = 50_000_000;
 
-/// Exit code when no frame or joint state arrives in time.
-const EXIT_NO_DATA: u8 = 3;
 
 /// `dapf camera check`.
 #[derive(Args, Debug)]
@@ -59,13 +58,13 @@ pub struct CheckArgs {
     #[arg(long)]
     json: bool,
     /// Least share of the predicted robot pixels measured at the predicted depth.
-    #[arg(long, default_value_t = 0.8)]
+    #[arg(long, default_value_t = 0.8, allow_negative_numbers = true)]
     min_overlap: f64,
     /// Depth tolerance beyond the camera's noise, m.
-    #[arg(long, default_value_t = 0.03)]
+    #[arg(long, default_value_t = 0.03, allow_negative_numbers = true)]
     tolerance_m: f64,
     /// Give up when a camera sends no usable frame for this long, s.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
     timeout_s: f64,
 }
 
@@ -230,7 +229,7 @@ pub fn run(args: CheckArgs) -> Result<ExitCode> {
     if !(args.timeout_s.is_finite() && args.timeout_s > 0.0) {
         bail!("--timeout-s = {} must be > 0", args.timeout_s);
     }
-    let file = &args.instance.config;
+    let file = &args.instance.running()?;
     let config = dapf_config::Config::load(file, &dapf_scenario::SCHEMAS)?;
     let cameras = match &args.camera {
         Some(name) => vec![dapf_pipeline::camera(&config.sections, name)
@@ -369,7 +368,7 @@ pub fn run(args: CheckArgs) -> Result<ExitCode> {
                     );
                 }
             }
-            return Ok(ExitCode::from(EXIT_NO_DATA));
+            return Ok(ExitCode::from(NO_INSTANCE));
         }
         std::thread::sleep(Duration::from_millis(2));
     }
@@ -426,7 +425,7 @@ pub fn run(args: CheckArgs) -> Result<ExitCode> {
             println!("{line}");
         }
     }
-    Ok(ExitCode::from(1))
+    Ok(ExitCode::from(NO))
 }
 
 #[cfg(test)]

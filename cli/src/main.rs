@@ -1,10 +1,12 @@
 //! `dapf`: the command-line front of the dapf runtime.
 //!
-//! Exit codes: 0 success; 1 the command ran but some input had no answer (an unreachable
-//! pose); 2 bad arguments or input. A closed output pipe ends the command quietly.
+//! Exit codes: one table for every subcommand, [`exit::TABLE`] (`dapf --help` prints it).
+//! A closed output pipe ends the command quietly.
 
 mod apf_eval;
 mod camera_check;
+mod exit;
+mod input;
 mod kin;
 mod pose;
 mod record;
@@ -19,7 +21,7 @@ use clap::{Parser, Subcommand};
 
 /// dapf: dual artificial potential field control for collaborative robots.
 #[derive(Parser, Debug)]
-#[command(name = "dapf", version, about, long_about = None)]
+#[command(name = "dapf", version, about, long_about = None, after_help = exit::TABLE)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -62,33 +64,20 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
+    exit::finish(match cli.command {
         Command::Kin(args) => kin::run(args),
-        Command::Start(args) => supervise::finish(supervise::start(args)),
-        Command::Stop(args) => supervise::finish(supervise::stop(args)),
-        Command::Status(args) => supervise::finish(supervise::status(args)),
-        Command::Reload(args) => supervise::finish(supervise::reload(args)),
-        Command::Logs(args) => supervise::finish(supervise::logs(args)),
-        Command::Config(args) => supervise::finish(supervise::config(args)),
-        Command::Supervise(args) => supervise::finish(supervise::supervise(args)),
+        Command::Start(args) => supervise::start(args),
+        Command::Stop(args) => supervise::stop(args),
+        Command::Status(args) => supervise::status(args),
+        Command::Reload(args) => supervise::reload(args),
+        Command::Logs(args) => supervise::logs(args),
+        Command::Config(args) => supervise::config(args),
+        Command::Supervise(args) => supervise::supervise(args),
         Command::Apf(args) => apf_eval::run(args),
         Command::Camera(args) => record::run(args),
-        Command::Record(args) => supervise::finish(recording::run(args)),
-        Command::View(args) => supervise::finish(recording::view(args)),
+        Command::Record(args) => recording::run(args),
+        Command::View(args) => recording::view(args),
         Command::Scenario(args) => scenario::run(args),
         Command::Ur(args) => ur::run(args),
-    };
-    match result {
-        Ok(code) => code,
-        Err(e) => {
-            if e.chain().any(|c| {
-                c.downcast_ref::<std::io::Error>()
-                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
-            }) {
-                return ExitCode::SUCCESS;
-            }
-            eprintln!("dapf: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    })
 }

@@ -12,7 +12,8 @@ use dapf_camera::write_frame_png;
 use dapf_runtime::{iceoryx2_config, LatestFrameReader, Trust};
 use iceoryx2::prelude::*;
 
-use crate::supervise::Instance;
+use crate::exit::{fail, BAD_INPUT, NO_INSTANCE};
+use crate::supervise::{load, no_supervisor, Instance};
 
 /// `dapf camera …`.
 #[derive(Args, Debug)]
@@ -43,11 +44,12 @@ struct RecordArgs {
     /// Directory to write the frames into (created if missing).
     #[arg(long)]
     out: PathBuf,
-    /// How many frames to record.
-    #[arg(long, default_value_t = 30)]
+    /// How many frames to record, at least 1.
+    #[arg(long, default_value_t = 30, allow_negative_numbers = true,
+          value_parser = clap::value_parser!(u64).range(1..))]
     frames: u64,
-    /// Give up when no new frame arrives for this long, s.
-    #[arg(long, default_value_t = 5.0)]
+    /// Give up when no new frame arrives for this long, s (> 0).
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
     timeout_s: f64,
 }
 
@@ -70,15 +72,16 @@ pub fn run(args: CameraArgs) -> Result<ExitCode> {
 }
 
 fn record(args: RecordArgs) -> Result<ExitCode> {
-    if args.frames == 0 {
-        bail!("--frames must be at least 1");
-    }
     if !(args.timeout_s.is_finite() && args.timeout_s > 0.0) {
         bail!("--timeout-s = {} must be > 0", args.timeout_s);
     }
-    let config = dapf_config::Config::load(&args.instance.config, &dapf_scenario::SCHEMAS)?;
+    let (config, paths) = load(&args.instance.running()?)?;
+    if paths.running_daemon()?.is_none() {
+        return Err(no_supervisor(&paths));
+    }
+    let file = &paths.config_file;
     let camera = dapf_pipeline::camera(&config.sections, args.camera.as_deref().unwrap_or(""))
-        .map_err(|e| anyhow::anyhow!("{}: {e}", args.instance.config.display()))?;
+        .map_err(|e| fail(BAD_INPUT, format!("{}: {e}", file.display())))?;
     let services = camera.services();
     let node = tool_node(&config)?;
     let mut depth: LatestFrameReader<u16> =
@@ -102,13 +105,19 @@ fn record(args: RecordArgs) -> Result<ExitCode> {
                 written += 1;
                 last_frame = Instant::now();
             }
-            _ if last_frame.elapsed() > timeout => bail!(
-                "no {} frame for {:.1} s on {}: is an instance of {} running?",
-                camera.label(),
-                args.timeout_s,
-                services.depth,
-                args.instance.config.display()
-            ),
+            _ if last_frame.elapsed() > timeout => {
+                return Err(fail(
+                    NO_INSTANCE,
+                    format!(
+                        "no {} frame for {:.1} s on {}: is the camera of the instance of {} \
+                         running?",
+                        camera.label(),
+                        args.timeout_s,
+                        services.depth,
+                        file.display()
+                    ),
+                ))
+            }
             _ => std::thread::sleep(Duration::from_millis(2)),
         }
     }

@@ -17,7 +17,8 @@ use dapf_recording::{FileInfo, RecorderConfig};
 use dapf_runtime::{install_signal_handlers, shutdown_requested, Trust};
 use dapf_supervisor::state::Paths;
 
-use crate::supervise::{fail, load, no_supervisor, Instance};
+use crate::exit::{fail, BAD_INPUT, FAILED, NO_INSTANCE};
+use crate::supervise::{load, no_supervisor, Instance};
 
 /// `dapf record …`.
 #[derive(Args, Debug)]
@@ -50,8 +51,8 @@ struct RecordNow {
     /// the configuration file).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Stop after this many seconds (default: at Ctrl-C or SIGTERM).
-    #[arg(long)]
+    /// Stop after this many seconds, > 0 (default: at Ctrl-C or SIGTERM).
+    #[arg(long, allow_negative_numbers = true)]
     seconds: Option<f64>,
     /// Also serve the live Foxglove view (`recorder.view_host`, `recorder.view_port`).
     #[arg(long)]
@@ -105,10 +106,10 @@ pub fn run(args: RecordArgs) -> Result<ExitCode> {
             let now = args.now;
             if let Some(s) = now.seconds {
                 if !(s.is_finite() && s > 0.0) {
-                    return Err(fail(2, format!("--seconds = {s}: must be > 0")));
+                    return Err(fail(BAD_INPUT, format!("--seconds = {s}: must be > 0")));
                 }
             }
-            let (config, paths, recorder) = instance(&now.instance.config)?;
+            let (config, paths, recorder) = instance(&now.instance.running()?)?;
             let file = now.out.clone().unwrap_or_else(|| {
                 timestamped_file(&Config::resolve(&paths.config_file, &recorder.dir))
             });
@@ -132,7 +133,7 @@ pub fn run(args: RecordArgs) -> Result<ExitCode> {
 
 /// Runs `dapf view`.
 pub fn view(args: ViewArgs) -> Result<ExitCode> {
-    let (config, paths, recorder) = instance(&args.instance.config)?;
+    let (config, paths, recorder) = instance(&args.instance.running()?)?;
     let host = args.host.unwrap_or_else(|| recorder.view_host.clone());
     let port = args.port.unwrap_or(recorder.view_port);
     record(
@@ -154,7 +155,7 @@ fn instance(config: &Path) -> Result<(Config, Paths, RecorderConfig)> {
         return Err(no_supervisor(&paths));
     }
     let recorder: RecorderConfig = dapf_config::schema::typed(&config.sections, "recorder")
-        .map_err(|e| fail(2, format!("{}: {e}", paths.config_file.display())))?;
+        .map_err(|e| fail(BAD_INPUT, format!("{}: {e}", paths.config_file.display())))?;
     Ok((config, paths, recorder))
 }
 
@@ -164,9 +165,14 @@ fn check_writable(file: &Path) -> Result<()> {
         .parent()
         .filter(|d| !d.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
+    check_writable_dir(dir)
+}
+
+/// Fails (exit 2) when the directory `dir` cannot be created or cannot take a file.
+pub(crate) fn check_writable_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir)
         .and_then(|()| tempfile_in(dir))
-        .map_err(|e| fail(2, format!("{}: cannot write there: {e}", dir.display())))
+        .map_err(|e| fail(BAD_INPUT, format!("{}: cannot write there: {e}", dir.display())))
 }
 
 fn tempfile_in(dir: &Path) -> std::io::Result<()> {
@@ -183,7 +189,7 @@ fn record(
     seconds: Option<Duration>,
 ) -> Result<ExitCode> {
     let robot: dapf_pipeline::RobotSection = dapf_config::schema::typed(&config.sections, "robot")
-        .map_err(|e| fail(2, e.to_string()))?;
+        .map_err(|e| fail(BAD_INPUT, e.to_string()))?;
     let file = Some(config_file);
     let model = dapf_pipeline::load_model(&robot, file)?;
     let body = dapf_pipeline::load_body(&robot, &model, file)?;
@@ -193,14 +199,14 @@ fn record(
     let node = crate::record::tool_node(config)?;
     let stats = Arc::new(RecorderStats::default());
     let (thread, tx) = RecorderThread::start(model, body, recorder, outputs, stats.clone())
-        .map_err(|e| fail(2, e.to_string()))?;
+        .map_err(|e| fail(BAD_INPUT, e.to_string()))?;
     let processes: Vec<String> = config.processes.keys().cloned().collect();
     let trust = CaptureTrust {
         stages: Trust::Any,
         config: Trust::Any,
     };
     let mut capture = Capture::new(&node, &processes, recorder, trust, tx, stats.clone())
-        .map_err(|e| fail(2, e.to_string()))?;
+        .map_err(|e| fail(BAD_INPUT, e.to_string()))?;
     let mut out = std::io::stdout();
     if let Some(view) = thread.view() {
         writeln!(out, "live view: {}", view.url())?;
@@ -226,7 +232,7 @@ fn record(
     capture.poll();
     capture.close();
     let path = thread.path().map(Path::to_owned);
-    thread.finish().map_err(|e| fail(1, e.to_string()))?;
+    thread.finish().map_err(|e| fail(FAILED, e.to_string()))?;
     let get = RecorderStats::get;
     writeln!(
         out,
@@ -245,7 +251,7 @@ fn record(
 }
 
 fn info(args: &InfoArgs) -> Result<ExitCode> {
-    let info = FileInfo::read(&args.file).map_err(|e| fail(2, e.to_string()))?;
+    let info = FileInfo::read(&args.file).map_err(|e| fail(BAD_INPUT, e.to_string()))?;
     if args.json {
         let channels: Vec<_> = info
             .channels
@@ -292,11 +298,11 @@ fn alive(pid: i32) -> bool {
 }
 
 fn start(args: &StartArgs) -> Result<ExitCode> {
-    let (_, paths, recorder) = instance(&args.instance.config)?;
+    let (_, paths, recorder) = instance(&args.instance.running()?)?;
     let pid_path = pid_file(&paths);
     if let Some((pid, file)) = read_pid_file(&pid_path) {
         return Err(fail(
-            1,
+            FAILED,
             format!(
                 "already recording to {} (pid {pid}); `dapf record stop` first",
                 file.display()
@@ -337,11 +343,11 @@ fn start(args: &StartArgs) -> Result<ExitCode> {
 }
 
 fn stop(args: &StopArgs) -> Result<ExitCode> {
-    let (_, paths) = load(&args.instance.config)?;
+    let (_, paths) = load(&args.instance.running()?)?;
     let pid_path = pid_file(&paths);
     let Some((pid, file)) = read_pid_file(&pid_path) else {
         let _ = std::fs::remove_file(&pid_path);
-        return Err(fail(1, "no background recording is running"));
+        return Err(fail(NO_INSTANCE, "no background recording is running"));
     };
     nix::sys::signal::kill(
         nix::unistd::Pid::from_raw(pid),
@@ -355,7 +361,7 @@ fn stop(args: &StopArgs) -> Result<ExitCode> {
     let _ = std::fs::remove_file(&pid_path);
     if alive(pid) {
         return Err(fail(
-            1,
+            FAILED,
             format!("recorder pid {pid} did not stop within 30 s"),
         ));
     }

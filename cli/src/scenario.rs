@@ -18,6 +18,9 @@ use dapf_report::{Metrics, RunMeta, StepTimes};
 use dapf_scenario::{Options, RunSpec, Runner, Scenarios, SceneFile, StageConfigs, SCENARIOS};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::exit::{NO, OK};
+use crate::recording::check_writable_dir;
+
 /// Arguments of `dapf scenario`.
 #[derive(Args, Debug)]
 pub struct ScenarioArgs {
@@ -34,14 +37,16 @@ pub struct ScenarioArgs {
     #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(ControllerKind::NAMES)
         .try_map(|s| s.parse::<ControllerKind>()))]
     controller: Option<ControllerKind>,
-    /// Seed of the camera noise and of the random scenario's paths.
-    #[arg(long, default_value_t = 1)]
+    /// Seed of the camera noise and of the random scenario's paths, 0 to 2^64 - 1.
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true,
+          value_parser = clap::value_parser!(u64).range(0..))]
     seed: u64,
     /// Output directory.
     #[arg(long, default_value = "report")]
     out: PathBuf,
     /// Task loops of the pickplace scenario.
-    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    #[arg(long, default_value_t = 3, allow_negative_numbers = true,
+          value_parser = clap::value_parser!(u32).range(1..=1000))]
     cycles: u32,
     /// The configuration whose stage sections every scenario starts from.
     #[arg(short = 'c', long = "config", default_value = "config/default.toml")]
@@ -49,11 +54,15 @@ pub struct ScenarioArgs {
     /// Cameras every run renders and fuses: the first N of the configuration's (`[camera]`
     /// or `[cameras.*]`); 2 with a one-camera configuration adds a second camera at the
     /// robot's side (that of config/two-cameras.toml). Default: the configuration's.
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4))]
+    #[arg(long, allow_negative_numbers = true, value_parser = clap::value_parser!(u32).range(1..=4))]
     cameras: Option<u32>,
     /// Runs at once (each is single-threaded). Default: the machine's cores.
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=64))]
+    #[arg(long, allow_negative_numbers = true, value_parser = clap::value_parser!(u32).range(1..=64))]
     jobs: Option<u32>,
+    /// One JSON object per run on stdout ({"scenario", "controller", "dir", "wall_s",
+    /// "metrics"}) instead of the summary line.
+    #[arg(long)]
+    json: bool,
 }
 
 fn scenario_name(s: &str) -> Result<String, String> {
@@ -127,11 +136,13 @@ fn summary_line(meta: &RunMeta, m: &Metrics, t: &StepTimes, wall_s: f64) -> Stri
 
 type Outcome = Result<(RunMeta, Metrics, StepTimes)>;
 
-/// One run: simulate, judge, write into `dir(meta)`.
+/// One run: simulate, judge, write into `dir(meta)`; its summary line (or, `json`, its
+/// JSON object) on stdout.
 fn execute(
     spec: &RunSpec,
     dir: &(dyn Fn(&RunMeta) -> PathBuf + Sync),
     bar: &ProgressBar,
+    json: bool,
 ) -> Outcome {
     let started = Instant::now();
     let runner = Runner::new(spec).with_context(|| spec.name.clone())?;
@@ -149,12 +160,20 @@ fn execute(
     let thresholds = &spec.stages.scenario.thresholds;
     dapf_report::write_run(&dir, &trace, &metrics, &times, thresholds)
         .with_context(|| format!("{}: writing {}", spec.name, dir.display()))?;
-    let line = summary_line(
-        &trace.meta,
-        &metrics,
-        &times,
-        started.elapsed().as_secs_f64(),
-    );
+    let wall_s = started.elapsed().as_secs_f64();
+    let line = if json {
+        let metrics = serde_json::to_value(&metrics)?;
+        serde_json::json!({
+            "scenario": trace.meta.scenario,
+            "controller": trace.meta.controller,
+            "dir": dir,
+            "wall_s": wall_s,
+            "metrics": metrics,
+        })
+        .to_string()
+    } else {
+        summary_line(&trace.meta, &metrics, &times, wall_s)
+    };
     bar.suspend(|| println!("{line}"));
     Ok((trace.meta, metrics, times))
 }
@@ -172,6 +191,7 @@ pub fn run(args: ScenarioArgs) -> Result<ExitCode> {
     }
     let mut base = StageConfigs::load(&args.config)
         .with_context(|| format!("-c {}", args.config.display()))?;
+    check_writable_dir(&args.out)?;
     if let Some(n) = args.cameras {
         base.set_cameras(n as usize)?;
     }
@@ -219,7 +239,7 @@ pub fn run(args: ScenarioArgs) -> Result<ExitCode> {
             scope.spawn(|| loop {
                 let i = next.fetch_add(1, Ordering::Relaxed);
                 let Some(spec) = specs.get(i) else { break };
-                let outcome = execute(spec, &|meta| run_dir(&args.out, meta), &bar);
+                let outcome = execute(spec, &|meta| run_dir(&args.out, meta), &bar, args.json);
                 if let Ok(mut r) = results.lock() {
                     r[i] = Some(outcome);
                 }
@@ -252,11 +272,7 @@ pub fn run(args: ScenarioArgs) -> Result<ExitCode> {
         let path = dapf_report::write_summary(&args.out, &ok)?;
         eprintln!("summary: {}", path.display());
     }
-    Ok(if failed == 0 {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(1)
-    })
+    Ok(ExitCode::from(if failed == 0 { OK } else { NO }))
 }
 
 /// `dapf scenario run FILE`: one run of the scene into `--out` itself.
@@ -275,9 +291,10 @@ fn run_scene(args: &ScenarioArgs, file: &Path) -> Result<ExitCode> {
         cycles: args.cycles,
     };
     let spec = Scenarios::new(&scene.stages, options)?.scene(&name, &scene.run)?;
+    check_writable_dir(&args.out)?;
     let bar = ProgressBar::new((spec.duration_s * spec.stages.driver.rate_hz).round() as u64);
     let out = args.out.clone();
-    execute(&spec, &move |_| out.clone(), &bar)?;
+    execute(&spec, &move |_| out.clone(), &bar, args.json)?;
     bar.finish_and_clear();
     eprintln!("written under {}", args.out.display());
     Ok(ExitCode::SUCCESS)

@@ -1,16 +1,16 @@
 //! The commands: `start`, `stop`, `status`, `reload`, `logs`, `config check`, and the
 //! hidden `supervise` that runs the daemon.
 //!
-//! Exit codes: 0 success; 1 the command failed (no supervisor running, start-up failed,
-//! reload rejected); 2 invalid configuration or arguments.
+//! Exit codes ([`crate::exit`]): 2 an invalid configuration or argument, 3 no supervisor
+//! running, 4 start-up failed, already running, a reload rejected.
 
-use std::io::{Read, Seek, SeekFrom, Write};
+use std::io::{IsTerminal, Read, Seek, SeekFrom, Write};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use dapf_config::{Config, SupervisorSection};
 use dapf_runtime::{cleanup_dead_nodes, iceoryx2_config, list_nodes};
@@ -21,15 +21,55 @@ use nix::unistd::Pid;
 use dapf_supervisor::daemon::{self, DaemonError, EXIT_ALREADY_RUNNING};
 use dapf_supervisor::state::{self, Paths, Phase, RowState, Status};
 
+use crate::exit::{fail, BAD_INPUT, FAILED, NO_INSTANCE};
+
 /// The default configuration file.
 const DEFAULT_CONFIG: &str = "config/default.toml";
 
 /// Which instance a command talks to.
 #[derive(Args, Debug, Clone)]
 pub struct Instance {
-    /// Configuration file; its `[supervisor] state_dir` identifies the instance.
-    #[arg(short = 'c', long = "config", default_value = DEFAULT_CONFIG)]
-    pub config: PathBuf,
+    /// Configuration file; its `[supervisor] state_dir` identifies the instance. Default
+    /// config/default.toml, or, where there is none, the instance running in the default
+    /// state directory.
+    #[arg(short = 'c', long = "config", value_name = "FILE")]
+    config: Option<PathBuf>,
+}
+
+impl Instance {
+    /// The file `-c` gives, else [`DEFAULT_CONFIG`].
+    pub(crate) fn given(&self) -> PathBuf {
+        self.config
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(DEFAULT_CONFIG))
+    }
+
+    /// The configuration of the instance to talk to: the file `-c` gives, else
+    /// [`DEFAULT_CONFIG`] when it exists here, else (run from another directory) the file
+    /// of the supervisor running in the default state directory; none of them is
+    /// [`NO_INSTANCE`].
+    pub(crate) fn running(&self) -> Result<PathBuf> {
+        let default = self.given();
+        if self.config.is_some() || default.exists() {
+            return Ok(default);
+        }
+        let paths = Paths::new(&default, &SupervisorSection::default())?;
+        if paths.running_daemon()?.is_some() {
+            if let Ok(status) = Status::read(&paths) {
+                return Ok(status.supervisor.config);
+            }
+        }
+        let here = std::env::current_dir().unwrap_or_default();
+        Err(fail(
+            NO_INSTANCE,
+            format!(
+                "no supervisor is running in the default state dir {}, and {} has no \
+                 {DEFAULT_CONFIG}: pass -c FILE with the instance's configuration",
+                paths.state_dir.display(),
+                here.display()
+            ),
+        ))
+    }
 }
 
 /// `dapf start`.
@@ -102,10 +142,20 @@ pub struct ConfigArgs {
 #[derive(Subcommand, Debug)]
 enum ConfigCommand {
     /// Validates a configuration file and prints its processes in start order.
-    Check {
-        /// The file.
-        file: PathBuf,
-    },
+    Check(CheckArgs),
+}
+
+/// `dapf config check`.
+#[derive(Args, Debug)]
+struct CheckArgs {
+    #[command(flatten)]
+    instance: Instance,
+    /// The file (the same as `-c FILE`).
+    #[arg(conflicts_with = "config", value_name = "FILE")]
+    file: Option<PathBuf>,
+    /// One JSON object: {"file", "valid", "start_order"} or {"file", "valid", "error"}.
+    #[arg(long)]
+    json: bool,
 }
 
 /// `dapf supervise` (hidden): the daemon itself.
@@ -115,54 +165,25 @@ pub struct SuperviseArgs {
     instance: Instance,
 }
 
-/// An error that already has its message printed and its exit code.
-#[derive(Debug)]
-struct Exit(u8, String);
-
-impl std::fmt::Display for Exit {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.1)
-    }
-}
-
-impl std::error::Error for Exit {}
-
-pub(crate) fn fail(code: u8, message: impl Into<String>) -> anyhow::Error {
-    Exit(code, message.into()).into()
-}
-
-/// Runs a supervisor command; prints its error and maps it to the exit code.
-pub fn finish(result: Result<ExitCode>) -> Result<ExitCode> {
-    match result {
-        Err(e) => match e.downcast_ref::<Exit>() {
-            Some(Exit(code, message)) => {
-                eprintln!("dapf: {message}");
-                Ok(ExitCode::from(*code))
-            }
-            None => Err(e),
-        },
-        ok => ok,
-    }
-}
-
 /// The validated configuration and its paths (for `start`).
 pub(crate) fn load(config: &Path) -> Result<(Config, Paths)> {
-    let parsed = Config::load(config, &SCHEMAS).map_err(|e| fail(2, e.to_string()))?;
+    let parsed = Config::load(config, &SCHEMAS).map_err(|e| fail(BAD_INPUT, e.to_string()))?;
     let paths = Paths::new(config, &parsed.supervisor)?;
     Ok((parsed, paths))
 }
 
 /// The `[supervisor]` section and paths of a possibly broken file (for the commands that
 /// talk to a running instance).
-fn locate(config: &Path) -> Result<(SupervisorSection, Paths)> {
-    let supervisor = state::locate(config).map_err(|e| fail(2, e.to_string()))?;
-    let paths = Paths::new(config, &supervisor)?;
+fn locate(instance: &Instance) -> Result<(SupervisorSection, Paths)> {
+    let config = instance.running()?;
+    let supervisor = state::locate(&config).map_err(|e| fail(BAD_INPUT, e.to_string()))?;
+    let paths = Paths::new(&config, &supervisor)?;
     Ok((supervisor, paths))
 }
 
 pub(crate) fn no_supervisor(paths: &Paths) -> anyhow::Error {
     fail(
-        1,
+        NO_INSTANCE,
         format!(
             "no supervisor is running (state dir {})",
             paths.state_dir.display()
@@ -172,11 +193,11 @@ pub(crate) fn no_supervisor(paths: &Paths) -> anyhow::Error {
 
 /// `dapf start`.
 pub fn start(args: StartArgs) -> Result<ExitCode> {
-    let (config, paths) = load(&args.instance.config)?;
+    let (config, paths) = load(&args.instance.given())?;
     paths.create_dirs()?;
     if let Some(pid) = paths.running_daemon()? {
         return Err(fail(
-            1,
+            FAILED,
             format!(
                 "a supervisor is already running (pid {pid}, state dir {})",
                 paths.state_dir.display()
@@ -194,7 +215,7 @@ pub fn start(args: StartArgs) -> Result<ExitCode> {
     if !nodes.is_empty() {
         let prefix = prefix.clone();
         return Err(fail(
-            1,
+            FAILED,
             DaemonError::PrefixInUse { prefix, nodes }.to_string(),
         ));
     }
@@ -231,14 +252,14 @@ pub fn start(args: StartArgs) -> Result<ExitCode> {
     loop {
         if let Some(exit) = child.try_wait()? {
             if exit.code() == Some(EXIT_ALREADY_RUNNING) {
-                return Err(fail(1, "a supervisor is already running"));
+                return Err(fail(FAILED, "a supervisor is already running"));
             }
             // It may have failed and gone before its status could be read: its log says why.
             if let Some(reason) = logged_start_failure(&paths.log_dir, child.id()) {
-                return Err(fail(1, format!("start-up failed: {reason}")));
+                return Err(fail(FAILED, format!("start-up failed: {reason}")));
             }
             return Err(fail(
-                1,
+                FAILED,
                 format!(
                     "start-up failed: supervisor exited ({exit}); see {}",
                     paths.log_dir.display()
@@ -254,7 +275,7 @@ pub fn start(args: StartArgs) -> Result<ExitCode> {
                 Phase::Failed => {
                     let reason = status.supervisor.error.unwrap_or_default();
                     let _ = child.wait();
-                    return Err(fail(1, format!("start-up failed: {reason}")));
+                    return Err(fail(FAILED, format!("start-up failed: {reason}")));
                 }
                 Phase::Starting | Phase::Stopping => {}
             }
@@ -262,7 +283,7 @@ pub fn start(args: StartArgs) -> Result<ExitCode> {
         if begin.elapsed() > budget {
             let _ = kill(Pid::from_raw(child.id() as i32), Signal::SIGTERM);
             return Err(fail(
-                1,
+                FAILED,
                 format!("start-up timed out after {} s", budget.as_secs()),
             ));
         }
@@ -309,13 +330,13 @@ fn wait_for_orphans(config: &Config, paths: &Paths, iox: &iceoryx2::config::Conf
 
 /// `dapf supervise`.
 pub fn supervise(args: SuperviseArgs) -> Result<ExitCode> {
-    let code = daemon::run(&args.instance.config, &SCHEMAS)?;
+    let code = daemon::run(&args.instance.given(), &SCHEMAS)?;
     Ok(ExitCode::from(u8::try_from(code).unwrap_or(1)))
 }
 
 /// `dapf stop`.
 pub fn stop(args: StopArgs) -> Result<ExitCode> {
-    let (supervisor, paths) = locate(&args.instance.config)?;
+    let (supervisor, paths) = locate(&args.instance)?;
     let Some(pid) = paths.running_daemon()? else {
         return Err(no_supervisor(&paths));
     };
@@ -340,7 +361,7 @@ pub fn stop(args: StopArgs) -> Result<ExitCode> {
             std::thread::sleep(Duration::from_millis(200));
             let iox = iceoryx2_config(&supervisor.iceoryx2_prefix)?;
             cleanup_dead_nodes(&iox);
-            return Ok(ExitCode::from(1));
+            return Ok(ExitCode::from(FAILED));
         }
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -354,7 +375,7 @@ fn running_status(paths: &Paths) -> Result<Status> {
     }
     Status::read(paths).map_err(|e| {
         let e = anyhow::Error::from(e);
-        fail(1, format!("supervisor status unavailable: {e:#}"))
+        fail(FAILED, format!("supervisor status unavailable: {e:#}"))
     })
 }
 
@@ -414,10 +435,20 @@ fn print_table(status: &Status, out: &mut impl Write) -> Result<()> {
 
 /// `dapf status`.
 pub fn status(args: StatusArgs) -> Result<ExitCode> {
-    let (_, paths) = locate(&args.instance.config)?;
+    let (_, paths) = locate(&args.instance)?;
     let mut out = std::io::stdout().lock();
+    // The screen is cleared between refreshes on a terminal only.
+    let clear = args.watch && !args.json && out.is_terminal();
     loop {
-        let mut status = running_status(&paths)?;
+        let mut status = match running_status(&paths) {
+            Err(e) if args.json => {
+                let error = format!("{e}");
+                let json = serde_json::json!({"supervisor": null, "processes": [], "error": error});
+                writeln!(out, "{json}")?;
+                return Err(e);
+            }
+            status => status?,
+        };
         // The file is up to 50 ms old: age the heartbeats by that much.
         let file_age_ms = dapf_runtime::monotonic_ns()
             .saturating_sub(status.supervisor.updated_mono_ns) as f64
@@ -427,8 +458,10 @@ pub fn status(args: StatusArgs) -> Result<ExitCode> {
                 *age += file_age_ms;
             }
         }
-        if args.watch && !args.json {
+        if clear {
             write!(out, "\x1b[2J\x1b[H")?;
+        } else if args.watch && !args.json {
+            writeln!(out)?;
         }
         if args.json {
             writeln!(out, "{}", serde_json::to_string(&status)?)?;
@@ -445,7 +478,7 @@ pub fn status(args: StatusArgs) -> Result<ExitCode> {
 
 /// `dapf reload`.
 pub fn reload(args: ReloadArgs) -> Result<ExitCode> {
-    let (supervisor, paths) = locate(&args.instance.config)?;
+    let (supervisor, paths) = locate(&args.instance)?;
     let Some(pid) = paths.running_daemon()? else {
         return Err(no_supervisor(&paths));
     };
@@ -470,7 +503,7 @@ pub fn reload(args: ReloadArgs) -> Result<ExitCode> {
             format!(" (read by {})", readers.join(", "))
         };
         return Err(fail(
-            2,
+            BAD_INPUT,
             format!("{e}{reach}\ndapf: reload rejected before anything was sent; the running configuration stays"),
         ));
     }
@@ -484,7 +517,7 @@ pub fn reload(args: ReloadArgs) -> Result<ExitCode> {
             if now.supervisor.reload_seq > before.supervisor.reload_seq {
                 let message = now.supervisor.last_reload.unwrap_or_default();
                 if message.starts_with("rejected") {
-                    return Err(fail(1, message));
+                    return Err(fail(FAILED, message));
                 }
                 println!("{message}");
                 return Ok(ExitCode::SUCCESS);
@@ -492,19 +525,31 @@ pub fn reload(args: ReloadArgs) -> Result<ExitCode> {
         }
         std::thread::sleep(Duration::from_millis(10));
     }
-    Err(fail(1, "the supervisor did not confirm the reload"))
+    Err(fail(FAILED, "the supervisor did not confirm the reload"))
 }
 
 /// `dapf config check`.
 pub fn config(args: ConfigArgs) -> Result<ExitCode> {
-    let ConfigCommand::Check { file } = args.command;
-    let config = Config::load(&file, &SCHEMAS).map_err(|e| fail(2, e.to_string()))?;
-    let order = config.start_order().map_err(|e| anyhow!(e))?;
-    println!(
-        "{}: valid; processes in start order: {}",
-        file.display(),
-        order.join(", ")
-    );
+    let ConfigCommand::Check(args) = args.command;
+    let file = args.file.unwrap_or_else(|| args.instance.given());
+    let checked = Config::load(&file, &SCHEMAS)
+        .map_err(|e| e.to_string())
+        .and_then(|config| config.start_order());
+    if args.json {
+        let json = match &checked {
+            Ok(order) => serde_json::json!({"file": file, "valid": true, "start_order": order}),
+            Err(e) => serde_json::json!({"file": file, "valid": false, "error": e}),
+        };
+        println!("{json}");
+    }
+    let order = checked.map_err(|e| fail(BAD_INPUT, e))?;
+    if !args.json {
+        println!(
+            "{}: valid; processes in start order: {}",
+            file.display(),
+            order.join(", ")
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -513,7 +558,12 @@ fn newest_log(dir: &Path, process: &str) -> Result<PathBuf> {
     let prefix = format!("{process}.");
     let suffix = format!(".{}", dapf_runtime::LOG_SUFFIX);
     let mut logs: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("{}: cannot read", dir.display()))?
+        .map_err(|e| {
+            fail(
+                NO_INSTANCE,
+                format!("no logs: {}: {e} (has the instance ever run?)", dir.display()),
+            )
+        })?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             p.file_name()
@@ -522,16 +572,57 @@ fn newest_log(dir: &Path, process: &str) -> Result<PathBuf> {
         })
         .collect();
     logs.sort();
-    logs.pop()
-        .ok_or_else(|| fail(1, format!("no log of {process} in {}", dir.display())))
+    logs.pop().ok_or_else(|| {
+        fail(
+            NO_INSTANCE,
+            format!("no log of {process} in {}", dir.display()),
+        )
+    })
+}
+
+/// The processes of the instance (its running configuration, else its file) and the
+/// supervisor: the names `dapf logs` takes.
+fn process_names(paths: &Paths) -> Vec<String> {
+    let config = Config::load(&paths.running_config(), &[])
+        .or_else(|_| Config::load(&paths.config_file, &[]));
+    std::iter::once("supervisor".to_owned())
+        .chain(config.into_iter().flat_map(|c| c.processes.into_keys()))
+        .collect()
 }
 
 /// `dapf logs`.
 pub fn logs(args: LogsArgs) -> Result<ExitCode> {
-    let (_, paths) = locate(&args.instance.config)?;
-    let mut path = newest_log(&paths.log_dir, &args.process)?;
-    let mut file = std::fs::File::open(&path)?;
+    let (_, paths) = locate(&args.instance)?;
+    let names = process_names(&paths);
+    if !names.contains(&args.process) {
+        return Err(fail(
+            BAD_INPUT,
+            format!(
+                "no process {:?} in {} (allowed: {})",
+                args.process,
+                paths.config_file.display(),
+                names.join(", ")
+            ),
+        ));
+    }
     let mut out = std::io::stdout().lock();
+    // What the process wrote to stdout and stderr (a start-up error before its log
+    // opened), then its log.
+    let output = paths.log_dir.join(format!("{}.out", args.process));
+    let early = std::fs::read(&output).unwrap_or_default();
+    let logged = newest_log(&paths.log_dir, &args.process);
+    if !early.is_empty() {
+        writeln!(out, "==> {} <==", output.display())?;
+        out.write_all(&early)?;
+        if logged.is_err() && !args.follow {
+            return Ok(ExitCode::SUCCESS);
+        }
+    }
+    let mut path = logged?;
+    if !early.is_empty() {
+        writeln!(out, "==> {} <==", path.display())?;
+    }
+    let mut file = std::fs::File::open(&path)?;
     let mut buffer = Vec::new();
     loop {
         buffer.clear();

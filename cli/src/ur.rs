@@ -15,6 +15,7 @@ use dapf_ur::rtde::field;
 use dapf_ur::state::{hold, robot_mode, runtime_state, safety_mode};
 use dapf_ur::{SimOptions, UrBackend, UrSim};
 
+use crate::exit::{NO, NO_INSTANCE};
 use crate::supervise::Instance;
 
 /// `dapf ur …`.
@@ -85,8 +86,9 @@ struct CheckArgs {
     /// Dashboard port.
     #[arg(long, default_value_t = 29999)]
     dashboard_port: u16,
-    /// RTDE requests timed for the round trip.
-    #[arg(long, default_value_t = 50)]
+    /// RTDE requests timed for the round trip, 1 to 100000.
+    #[arg(long, default_value_t = 50, allow_negative_numbers = true,
+          value_parser = clap::value_parser!(u32).range(1..=100_000))]
     samples: u32,
 }
 
@@ -211,9 +213,6 @@ fn dashboard(host: &str, port: u16) -> Result<Vec<(String, String)>> {
 }
 
 fn check(a: &CheckArgs) -> Result<ExitCode> {
-    if a.samples == 0 {
-        bail!("--samples must be at least 1");
-    }
     println!("dapf ur check {}", a.host);
     match dashboard(&a.host, a.dashboard_port) {
         Ok(lines) => {
@@ -254,7 +253,7 @@ fn check(a: &CheckArgs) -> Result<ExitCode> {
         Err(e) => {
             println!("  RTDE: {e}");
             println!("not reachable");
-            return Ok(ExitCode::from(3));
+            return Ok(ExitCode::from(NO_INSTANCE));
         }
     };
     rtt.sort_by(f64::total_cmp);
@@ -279,13 +278,13 @@ fn check(a: &CheckArgs) -> Result<ExitCode> {
         }
         Some(h) => {
             println!("not ready: {}", h.describe());
-            Ok(ExitCode::from(1))
+            Ok(ExitCode::from(NO))
         }
     }
 }
 
 fn script(a: ScriptArgs) -> Result<ExitCode> {
-    let config = dapf_config::Config::load(&a.instance.config, &dapf_scenario::SCHEMAS)?;
+    let config = dapf_config::Config::load(&a.instance.given(), &dapf_scenario::SCHEMAS)?;
     let mut driver: DriverConfig = dapf_scenario::StageConfigs::from_config(&config)?.driver;
     if let Some(h) = a.reverse_host {
         driver.ur.reverse_host = h;
@@ -295,7 +294,7 @@ fn script(a: ScriptArgs) -> Result<ExitCode> {
         bail!(
             "{}: driver.ur.reverse_host is empty: pass --reverse-host with the address the robot \
              reaches this computer at",
-            a.instance.config.display()
+            a.instance.given().display()
         );
     }
     print!("{}", params.render());

@@ -11,15 +11,16 @@
 //!   `[apf]`, see [`apf`], or a test stage's `[teststage]`).
 //!
 //! Unknown keys in `[supervisor]` and `[processes.*]` are rejected; every error names the
-//! file, the line and the key:
+//! file, the line and column of the key itself and the key, `file:line:column: key: reason
+//! (allowed: …)`:
 //!
 //! ```
 //! let text = "[processes.camera]\nbinary = \"dapf-camera\"\nrestart = \"sometimes\"\n";
 //! let err = dapf_config::Config::parse(text, "config/default.toml", &[]).unwrap_err();
 //! assert_eq!(
 //!     err.to_string(),
-//!     "config/default.toml:3: processes.camera.restart: unknown variant \"sometimes\", \
-//!      expected one of never, on-failure, always"
+//!     "config/default.toml:3:1: processes.camera.restart: unknown variant \"sometimes\" \
+//!      (allowed: never, on-failure, always)"
 //! );
 //! ```
 //!
@@ -204,8 +205,10 @@ impl ProcessSpec {
 pub struct ConfigError {
     /// The file, as given.
     pub file: String,
-    /// 1-based line of the offending key or value, when known.
+    /// 1-based line of the offending key (of the value when it has no key), when known.
     pub line: Option<usize>,
+    /// 1-based column (in characters) of that key on its line, when known.
+    pub column: Option<usize>,
     /// Dotted key (`processes.camera.restart`); empty for syntax errors outside a key.
     pub key: String,
     /// What is wrong.
@@ -217,6 +220,9 @@ impl fmt::Display for ConfigError {
         write!(f, "{}", self.file)?;
         if let Some(line) = self.line {
             write!(f, ":{line}")?;
+            if let Some(column) = self.column {
+                write!(f, ":{column}")?;
+            }
         }
         // A reason that starts with its key (`apf.rho_m = -0.5: …`) names it already.
         if !self.key.is_empty() && !self.reason.starts_with(&self.key) {
@@ -248,6 +254,7 @@ impl Config {
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
             file: path.display().to_string(),
             line: None,
+            column: None,
             key: String::new(),
             reason: format!("cannot read: {e}"),
         })?;
@@ -269,29 +276,29 @@ impl Config {
             .iter()
             .find(|(_, v)| !matches!(v.get_ref(), DeValue::Table(_)))
         {
-            return Err(ConfigError {
-                file: file.to_owned(),
-                line: Some(line_at(text, key.span().start)),
-                key: key.get_ref().to_string(),
-                reason: "a key above the first [table] belongs to no section".into(),
-            });
+            return Err(ConfigError::at(
+                text,
+                file,
+                Some(key.span().start),
+                key.get_ref().to_string(),
+                "a key above the first [table] belongs to no section".into(),
+            ));
         }
         if let Some((key, span)) = too_large_integer(spanned.get_ref(), "") {
-            return Err(ConfigError {
-                file: file.to_owned(),
-                line: Some(line_at(text, span)),
+            return Err(ConfigError::at(
+                text,
+                file,
+                Some(span),
                 key,
-                reason: format!("an integer must lie in [{}, {}]", i64::MIN, i64::MAX),
-            });
+                format!("an integer must lie in [{}, {}]", i64::MIN, i64::MAX),
+            ));
         }
         let config: Config = parse_as(text, file)?;
         config
             .validate(schemas, Path::new(file))
-            .map_err(|(key, reason)| ConfigError {
-                file: file.to_owned(),
-                line: line_of_key(text, spanned.get_ref(), &key),
-                key,
-                reason,
+            .map_err(|(key, reason)| {
+                let offset = offset_of_key(spanned.get_ref(), &key);
+                ConfigError::at(text, file, offset, key, reason)
             })?;
         Ok(config)
     }
@@ -387,8 +394,14 @@ impl Config {
                 }
             }
         }
-        self.start_order()
-            .map_err(|cycle| ("processes".to_string(), cycle))?;
+        // A cycle is reported at the `depends_on` of its first process (every process left
+        // over waits for another one left over).
+        self.order_or_rest().map_err(|rest| {
+            (
+                format!("processes.{}.depends_on", rest[0]),
+                cycle_reason(&rest),
+            )
+        })?;
         let live = self.live_toml();
         if live.len() > MAX_LIVE_TOML_LEN {
             return Err((
@@ -425,6 +438,12 @@ impl Config {
     /// Process names in dependency order (each after everything it depends on); on a
     /// cycle, the reason.
     pub fn start_order(&self) -> Result<Vec<String>, String> {
+        self.order_or_rest().map_err(|rest| cycle_reason(&rest))
+    }
+
+    /// [`Config::start_order`], or on a cycle the processes that cannot start (never
+    /// empty).
+    fn order_or_rest(&self) -> Result<Vec<String>, Vec<String>> {
         let mut order = Vec::new();
         let mut done = BTreeSet::new();
         while order.len() < self.processes.len() {
@@ -437,13 +456,12 @@ impl Config {
                 .map(|(name, _)| name)
                 .collect();
             if ready.is_empty() {
-                let rest: Vec<&str> = self
+                return Err(self
                     .processes
                     .keys()
                     .filter(|n| !done.contains(*n))
-                    .map(String::as_str)
-                    .collect();
-                return Err(format!("dependency cycle among {}", rest.join(", ")));
+                    .cloned()
+                    .collect());
             }
             for name in ready {
                 done.insert(name.clone());
@@ -566,6 +584,11 @@ impl Config {
     }
 }
 
+/// The reason of a dependency cycle among the processes `rest`.
+fn cycle_reason(rest: &[String]) -> String {
+    format!("dependency cycle among {}", rest.join(", "))
+}
+
 /// Whether the dotted `key` lies in the (possibly dotted) section `section`.
 fn is_under(key: &str, section: &str) -> bool {
     key.strip_prefix(section)
@@ -606,8 +629,8 @@ fn insert_path(doc: &mut Table, dotted: &str, value: Value) {
 }
 
 /// `text` read as `T`, the way [`Config::parse`] reads a configuration: a syntax error, a
-/// wrong type or an unknown key (for `T`s that deny them) names `file`, the line and the
-/// dotted key.
+/// wrong type or an unknown key (for `T`s that deny them) names `file`, the line and column
+/// of the key and the dotted key.
 ///
 /// ```
 /// #[derive(serde::Deserialize, Debug)]
@@ -620,51 +643,112 @@ fn insert_path(doc: &mut Table, dotted: &str, value: Value) {
 ///     run: Run,
 /// }
 /// let err = dapf_config::parse_as::<Doc>("[run]\nduration = 3.0\n", "scene.toml").unwrap_err();
-/// assert!(err.to_string().starts_with("scene.toml:2: run.duration: unknown field"), "{err}");
+/// assert_eq!(
+///     err.to_string(),
+///     "scene.toml:2:1: run.duration: unknown key (allowed: duration_s)"
+/// );
 /// ```
 pub fn parse_as<T: serde::de::DeserializeOwned>(text: &str, file: &str) -> Result<T, ConfigError> {
     let spanned = DeTable::parse(text).map_err(|e| syntax_error(text, file, &e))?;
     toml::from_str(text).map_err(|e| {
-        let mut err = syntax_error(text, file, &e);
+        let (field, reason) = plain_reason(e.message());
+        let mut path = Vec::new();
         if let Some(span) = e.span() {
-            let mut path = Vec::new();
             key_at(spanned.get_ref(), span.start, &mut path);
-            err.key = path.join(".");
         }
-        err
+        // An unknown key's span may cover its table: name the key itself.
+        if let Some(field) = field.filter(|f| path.last() != Some(f)) {
+            path.push(field);
+        }
+        let key = path.join(".");
+        let offset = offset_of_key(spanned.get_ref(), &key).or(e.span().map(|s| s.start));
+        ConfigError::at(text, file, offset, key, reason)
     })
+}
+
+/// A serde message in the form of a configuration error: the unknown key it names, if any,
+/// and the reason with what is allowed, `unknown key (allowed: a, b)`, `unknown variant
+/// "x" (allowed: a, b)`, `invalid type: string "x" (allowed: f64)`, without serde's
+/// backticks.
+pub(crate) fn plain_reason(message: &str) -> (Option<String>, String) {
+    let message = message.trim();
+    let (head, allowed) = match message.split_once(", expected ") {
+        Some((head, tail)) => (head, Some(tail.strip_prefix("one of ").unwrap_or(tail))),
+        None => match message.split_once(", there are no fields") {
+            Some((head, _)) => (head, Some("none")),
+            None => (message, None),
+        },
+    };
+    let field = head
+        .strip_prefix("unknown field `")
+        .and_then(|rest| rest.strip_suffix('`'))
+        .map(str::to_owned);
+    let head = if field.is_some() {
+        "unknown key".to_owned()
+    } else {
+        head.replace('`', "\"")
+    };
+    let reason = match allowed {
+        Some(allowed) => format!("{head} (allowed: {})", allowed.replace('`', "")),
+        None => head,
+    };
+    (field, reason)
 }
 
 fn name_byte(b: u8) -> bool {
     b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-'
 }
 
-fn line_at(text: &str, offset: usize) -> usize {
-    text.as_bytes()[..offset.min(text.len())]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count()
-        + 1
+/// The 1-based line and column (in characters) of byte `offset` of `text`.
+fn position_at(text: &str, offset: usize) -> (usize, usize) {
+    let mut offset = offset.min(text.len());
+    while !text.is_char_boundary(offset) {
+        offset -= 1;
+    }
+    let before = &text[..offset];
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    (
+        before.matches('\n').count() + 1,
+        before[line_start..].chars().count() + 1,
+    )
 }
 
-/// A [`ConfigError`] from a toml error: line from its span, serde's backticks turned into
-/// the plain form `unknown variant "x", expected one of a, b`.
-fn syntax_error(text: &str, file: &str, e: &toml::de::Error) -> ConfigError {
-    let message = e.message().trim();
-    let reason = match message.split_once(", expected") {
-        Some((head, tail)) => format!(
-            "{}, expected{}",
-            head.replace('`', "\""),
-            tail.replace('`', "")
-        ),
-        None => message.replace('`', "\""),
-    };
-    ConfigError {
-        file: file.to_owned(),
-        line: e.span().map(|span| line_at(text, span.start)),
-        key: String::new(),
-        reason,
+impl ConfigError {
+    /// The error of `key` at byte `offset` of `text` (of the file `file`), when known.
+    fn at(text: &str, file: &str, offset: Option<usize>, key: String, reason: String) -> Self {
+        let position = offset.map(|o| position_at(text, o));
+        Self {
+            file: file.to_owned(),
+            line: position.map(|p| p.0),
+            column: position.map(|p| p.1),
+            key,
+            reason,
+        }
     }
+}
+
+/// A [`ConfigError`] from a TOML syntax error, at its span; a duplicate key is named with
+/// its table (`apf.rho_m`).
+fn syntax_error(text: &str, file: &str, e: &toml::de::Error) -> ConfigError {
+    let (_, reason) = plain_reason(e.message());
+    let key = e
+        .span()
+        .filter(|_| reason.starts_with("duplicate key"))
+        .map(|span| {
+            let name = text[span.clone()].trim().trim_matches('"');
+            let table = text[..span.start]
+                .lines()
+                .rev()
+                .map(str::trim)
+                .find(|l| l.starts_with('[') && !l.starts_with("[["))
+                .map(|l| l.trim_matches(['[', ']']).trim());
+            match table {
+                Some(table) if !name.contains('.') => format!("{table}.{name}"),
+                _ => name.to_owned(),
+            }
+        })
+        .unwrap_or_default();
+    ConfigError::at(text, file, e.span().map(|s| s.start), key, reason)
 }
 
 /// The dotted key and offset of the first integer of `table` (below `prefix`) that does not
@@ -709,10 +793,10 @@ fn key_at(table: &DeTable<'_>, offset: usize, path: &mut Vec<String>) -> bool {
     false
 }
 
-/// The line of the dotted key `dotted` (or of its longest existing prefix).
-fn line_of_key(text: &str, table: &DeTable<'_>, dotted: &str) -> Option<usize> {
+/// The byte offset of the dotted key `dotted` (or of its longest existing prefix).
+fn offset_of_key(table: &DeTable<'_>, dotted: &str) -> Option<usize> {
     let mut table = table;
-    let mut line = None;
+    let mut offset = None;
     for part in dotted.split('.') {
         // `position[2]`: the line of `position`.
         let part = part.split('[').next().unwrap_or(part);
@@ -721,13 +805,13 @@ fn line_of_key(text: &str, table: &DeTable<'_>, dotted: &str) -> Option<usize> {
         else {
             break;
         };
-        line = Some(line_at(text, key.span().start));
+        offset = Some(key.span().start);
         match value.get_ref() {
             DeValue::Table(inner) => table = inner,
             _ => break,
         }
     }
-    line
+    offset
 }
 
 #[cfg(test)]

@@ -100,13 +100,16 @@ pub fn typed<T: DeserializeOwned>(sections: &Sections, section: &str) -> Result<
     let table = sections.get(section).cloned().unwrap_or_default();
     serde_path_to_error::deserialize(Value::Table(table)).map_err(|e| {
         let path = e.path().to_string();
-        let inner = e.into_inner();
-        let reason = inner.message().trim().replace('`', "\"");
-        let key = if path == "." {
+        let (field, reason) = crate::plain_reason(e.into_inner().message());
+        let mut key = if path == "." {
             section.to_owned()
         } else {
             format!("{section}.{path}")
         };
+        // An unknown key: its own name, not its table's.
+        if let Some(field) = field {
+            key = format!("{key}.{field}");
+        }
         SchemaError { key, reason }
     })
 }

@@ -42,7 +42,7 @@ pub enum DecoupleError {
         got: usize,
     },
     /// A structural condition of UR-type arms does not hold.
-    #[error("not a UR-type arm: {condition} (measured {measured:.3e}, tolerance {tolerance:.0e})")]
+    #[error("not a UR-type arm: it needs that {condition}, but the chain is {measured:.3e} off it (tolerance {tolerance:.0e})")]
     Structure {
         /// The condition that failed.
         condition: &'static str,

@@ -126,7 +126,7 @@ pub enum ModelBuildError {
         reason: String,
     },
     /// The URDF file could not be read.
-    #[error("{path}: {source}")]
+    #[error("{path}: cannot read the URDF")]
     Io {
         /// File path.
         path: String,

@@ -72,6 +72,8 @@ impl Model {
                     .collect();
                 match leaves.as_slice() {
                     [one] => (*one).to_string(),
+                    // Every link is the child of a joint: no root, no leaf.
+                    [] => return Err(chain_err("the joints form a cycle (no root link)".into())),
                     _ => {
                         let mut leaves = leaves;
                         leaves.sort_unstable();
@@ -99,9 +101,9 @@ impl Model {
         let mut joints = Vec::new();
         let mut pending = Frame::identity();
         for j in chain {
-            let origin = pose_to_frame(&j.origin, &j.name, origin)?;
+            let joint_origin = pose_to_frame(&j.origin, &j.name, origin)?;
             match j.joint_type {
-                urdf_rs::JointType::Fixed => pending *= origin,
+                urdf_rs::JointType::Fixed => pending *= joint_origin,
                 urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
                     let axis = Vector3::from(j.axis.xyz.0);
                     let axis =
@@ -125,7 +127,7 @@ impl Model {
                     };
                     joints.push(Joint {
                         name: j.name.clone(),
-                        origin: pending * origin,
+                        origin: pending * joint_origin,
                         axis,
                         limits,
                     });

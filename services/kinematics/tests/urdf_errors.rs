@@ -38,6 +38,7 @@ fn missing_file_names_the_path() {
 fn prismatic_joint_is_unsupported() {
     let e = err(&robot(&joint("slide", "prismatic", "a", "b", LIMIT)));
     assert!(e.contains("joint 'slide' is prismatic"), "{e}");
+    assert!(e.starts_with("test.urdf: ") && !e.contains("Isometry"), "{e}");
 }
 
 #[test]
@@ -117,7 +118,7 @@ fn non_ur_chain_cannot_be_decoupled() {
     assert!(matches!(e, DecoupleError::Structure { .. }), "{e}");
     assert!(
         e.to_string()
-            .starts_with("not a UR-type arm: joint 1 is perpendicular to joint 2"),
+            .starts_with("not a UR-type arm: it needs that joint 1 is perpendicular to joint 2"),
         "{e}"
     );
     let short =

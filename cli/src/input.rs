@@ -1,6 +1,7 @@
-//! The lines of stdin, for the tools that read one JSON object per line (`apf eval`, and
-//! `kin` without its value flag): on a terminal they say what they wait for, and stdin
-//! without a single object is bad input rather than a silent success.
+//! What the tools read besides their flags' plain values: the lines of stdin, for the tools
+//! that read one JSON object per line (`apf eval`, and `kin` without its value flag) — on
+//! a terminal they say what they wait for, and stdin without a single object is bad input
+//! rather than a silent success — and whole-number flags that name their range.
 
 use std::io::{BufRead, IsTerminal};
 
@@ -38,5 +39,18 @@ pub(crate) fn each_stdin_line(
             BAD_INPUT,
             format!("stdin held no {what}: give one JSON {what} per line{or_flag}"),
         ))
+    }
+}
+
+/// A clap value parser of a whole number in `[min, max]` whose error names that range, for
+/// a negative number too (clap's own says "invalid digit").
+pub(crate) fn whole(min: u64, max: u64) -> impl Fn(&str) -> Result<u64, String> + Clone {
+    move |text| {
+        text.trim()
+            .parse::<i128>()
+            .ok()
+            .and_then(|v| u64::try_from(v).ok())
+            .filter(|v| (min..=max).contains(v))
+            .ok_or_else(|| format!("must be a whole number in [{min}, {max}]"))
     }
 }

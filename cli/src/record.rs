@@ -46,7 +46,7 @@ struct RecordArgs {
     out: PathBuf,
     /// How many frames to record, at least 1.
     #[arg(long, default_value_t = 30, allow_negative_numbers = true,
-          value_parser = clap::value_parser!(u64).range(1..))]
+          value_parser = crate::input::whole(1, u64::MAX))]
     frames: u64,
     /// Give up when no new frame arrives for this long, s (> 0).
     #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]

@@ -39,7 +39,7 @@ pub struct ScenarioArgs {
     controller: Option<ControllerKind>,
     /// Seed of the camera noise and of the random scenario's paths, 0 to 2^64 - 1.
     #[arg(long, default_value_t = 1, allow_negative_numbers = true,
-          value_parser = clap::value_parser!(u64).range(0..))]
+          value_parser = crate::input::whole(0, u64::MAX))]
     seed: u64,
     /// Output directory.
     #[arg(long, default_value = "report")]

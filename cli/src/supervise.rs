@@ -435,19 +435,27 @@ fn print_table(status: &Status, out: &mut impl Write) -> Result<()> {
 
 /// `dapf status`.
 pub fn status(args: StatusArgs) -> Result<ExitCode> {
-    let (_, paths) = locate(&args.instance)?;
+    let mut out = std::io::stdout().lock();
+    // With --json, no instance is a JSON answer too.
+    let mut answer = |e: anyhow::Error| -> anyhow::Error {
+        if args.json {
+            let json = serde_json::json!({"supervisor": null, "processes": [], "error": e.to_string()});
+            if let Err(write) = writeln!(out, "{json}") {
+                return write.into();
+            }
+        }
+        e
+    };
+    let (_, paths) = locate(&args.instance).map_err(&mut answer)?;
+    let first = running_status(&paths).map_err(&mut answer)?;
     let mut out = std::io::stdout().lock();
     // The screen is cleared between refreshes on a terminal only.
     let clear = args.watch && !args.json && out.is_terminal();
+    let mut next = Some(first);
     loop {
-        let mut status = match running_status(&paths) {
-            Err(e) if args.json => {
-                let error = format!("{e}");
-                let json = serde_json::json!({"supervisor": null, "processes": [], "error": error});
-                writeln!(out, "{json}")?;
-                return Err(e);
-            }
-            status => status?,
+        let mut status = match next.take() {
+            Some(status) => status,
+            None => running_status(&paths)?,
         };
         // The file is up to 50 ms old: age the heartbeats by that much.
         let file_age_ms = dapf_runtime::monotonic_ns()

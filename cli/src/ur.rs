@@ -72,7 +72,7 @@ struct SimArgs {
     #[arg(long, allow_hyphen_values = true)]
     q: Option<String>,
     /// Seconds after a protective stop before it may be unlocked (UR: 5).
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
     unlock_delay_s: f64,
 }
 

@@ -107,7 +107,7 @@ pub fn typed<T: DeserializeOwned>(sections: &Sections, section: &str) -> Result<
             format!("{section}.{path}")
         };
         // An unknown key: its own name, not its table's.
-        if let Some(field) = field {
+        if let Some(field) = field.filter(|f| !key.ends_with(&format!(".{f}"))) {
             key = format!("{key}.{field}");
         }
         SchemaError { key, reason }

@@ -314,7 +314,11 @@ fn run(dir: &Path, args: &[String], stdin: &str) -> Output {
         .spawn()
         .expect("spawn dapf");
     // A command that fails before it reads stdin closes it: not an error here.
-    let _ = child.stdin.take().expect("stdin").write_all(stdin.as_bytes());
+    let _ = child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(stdin.as_bytes());
     child.wait_with_output().expect("dapf output")
 }
 
@@ -355,7 +359,15 @@ fn write_files(tmp: &Path) {
     );
     let names = ["l0", "l1", "l2", "l3", "l4", "l5", "l6"];
     let chain: String = (0..6)
-        .map(|i| joint(&format!("j{i}"), "revolute", names[i], names[i + 1], "0 0 1"))
+        .map(|i| {
+            joint(
+                &format!("j{i}"),
+                "revolute",
+                names[i],
+                names[i + 1],
+                "0 0 1",
+            )
+        })
         .collect();
     write(
         "planar.urdf",
@@ -364,14 +376,20 @@ fn write_files(tmp: &Path) {
     let base = std::fs::read_to_string(root().join("config/default.toml")).expect("default");
     let rho = "rho_m = 0.4  ";
     assert!(base.lines().nth(148).is_some_and(|l| l.starts_with(rho)));
-    write("unknown.toml", &base.replacen(rho, "rho_m = 0.4\nbogus = 1\n", 1));
+    write(
+        "unknown.toml",
+        &base.replacen(rho, "rho_m = 0.4\nbogus = 1\n", 1),
+    );
     write("type.toml", &base.replacen(rho, "rho_m = \"far\" ", 1));
     write("range.toml", &base.replacen(rho, "rho_m = -1 ", 1));
     write(
         "duplicate.toml",
         &base.replacen(rho, "rho_m = 0.4\nrho_m = 0.5\n", 1),
     );
-    write("dls.toml", &base.replacen("controller = \"dapf\"", "controller = \"dls\"", 1));
+    write(
+        "dls.toml",
+        &base.replacen("controller = \"dapf\"", "controller = \"dls\"", 1),
+    );
     write(
         "supervisor-type.toml",
         &base.replacen("stop_timeout_ms = ", "stop_timeout_ms = \"x\" #", 1),
@@ -401,8 +419,11 @@ fn write_files(tmp: &Path) {
             ),
     );
     std::fs::create_dir_all(state.join("log")).expect("log dir");
-    std::fs::write(state.join("log/apf.out"), "apf: bad start-up: no such camera\n")
-        .expect("apf.out");
+    std::fs::write(
+        state.join("log/apf.out"),
+        "apf: bad start-up: no such camera\n",
+    )
+    .expect("apf.out");
 }
 
 /// A Debug dump of a Rust value in what a user reads.
@@ -430,8 +451,8 @@ fn every_message_names_its_cause() {
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(&tmp).expect("tmp");
     write_files(&tmp);
-    let scene = std::fs::read_to_string(root().join("examples/scenes/no_obstacle.jsonl"))
-        .expect("scene");
+    let scene =
+        std::fs::read_to_string(root().join("examples/scenes/no_obstacle.jsonl")).expect("scene");
     let mut failures = Vec::new();
     for case in CASES {
         let (dir, args) = match case.args.strip_prefix(ELSEWHERE) {
@@ -458,7 +479,11 @@ fn every_message_names_its_cause() {
         );
         let mut wrong = Vec::new();
         if out.status.code() != Some(case.code) {
-            wrong.push(format!("exit {:?}, expected {}", out.status.code(), case.code));
+            wrong.push(format!(
+                "exit {:?}, expected {}",
+                out.status.code(),
+                case.code
+            ));
         }
         if !text.contains(case.phrase) {
             wrong.push(format!("no {:?}", case.phrase));
@@ -473,11 +498,7 @@ fn every_message_names_its_cause() {
             wrong.push("the OS error twice".into());
         }
         if !wrong.is_empty() {
-            failures.push(format!(
-                "dapf {}: {}\n{text}",
-                case.args,
-                wrong.join("; ")
-            ));
+            failures.push(format!("dapf {}: {}\n{text}", case.args, wrong.join("; ")));
         }
     }
     let _ = std::fs::remove_dir_all(&tmp);

@@ -457,7 +457,7 @@ fn a_live_value_a_process_rejects_is_rolled_back_everywhere() {
     it.write_config(&changed);
     let output = it.dapf(&["reload"]);
     let stderr = text(&output.stderr);
-    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert_eq!(output.status.code(), Some(4), "{stderr}");
     assert!(
         stderr.contains("live configuration 2 rejected by tb: ") && stderr.contains("tb.gain"),
         "{stderr}"

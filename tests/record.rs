@@ -156,7 +156,7 @@ fn a_recording_reads_back_in_the_reference_reader_and_replays_to_the_same_obstac
     let again = it.dapf(&["record", "start"]);
     assert_eq!(
         again.status.code(),
-        Some(1),
+        Some(4),
         "a second background recording"
     );
     assert!(

@@ -184,7 +184,7 @@ fn a_scene_file_runs_into_its_out_dir_and_bad_keys_name_file_and_line() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains(&format!(
-            "{}:6: camera.operator.colour: unknown field",
+            "{}:6:1: camera.operator.colour: unknown key (allowed: ",
             bad.display()
         )),
         "{err}"

@@ -154,7 +154,7 @@ fn start_kill_each_process_restart_and_stop() {
         .collect();
     assert!(order.is_sorted(), "stop order {order:?}: {log}");
     let output = it.dapf(&["status"]);
-    assert_eq!(output.status.code(), Some(1));
+    assert_eq!(output.status.code(), Some(3));
     assert!(
         text(&output.stderr).contains("no supervisor is running"),
         "{}",
@@ -193,12 +193,12 @@ fn a_silent_process_is_detected_by_missed_heartbeats() {
 fn a_second_start_does_not_start_a_second_supervisor() {
     let it = Instance::new("twice");
     let output = it.dapf(&["status"]);
-    assert_eq!(output.status.code(), Some(1), "no supervisor yet");
+    assert_eq!(output.status.code(), Some(3), "no supervisor yet");
     assert!(text(&output.stderr).contains("no supervisor is running"));
     it.start();
     let first = it.status();
     let output = it.dapf(&["start"]);
-    assert_eq!(output.status.code(), Some(1));
+    assert_eq!(output.status.code(), Some(4));
     assert!(
         text(&output.stderr).contains("already running"),
         "{}",
@@ -289,7 +289,7 @@ fn a_broken_config_is_rejected_with_its_line_and_the_old_one_keeps_running() {
     it.write_config(&broken.replace("gain = 1.0", "gain = 9.0"));
     let line = config_line(&it.config, "restart = \"sometimes\"");
     let expected = format!(
-        "{}:{line}: processes.camera.restart: unknown variant \"sometimes\", expected one of never, on-failure, always",
+        "{}:{line}:1: processes.camera.restart: unknown variant \"sometimes\" (allowed: never, on-failure, always)",
         it.config.display()
     );
 
@@ -343,7 +343,7 @@ fn a_start_up_failure_is_reported_with_its_reason_and_leaves_nothing() {
         "[processes.driver]\nbinary = \"/bin/false\"",
     ));
     let output = it.dapf(&["start"]);
-    assert_eq!(output.status.code(), Some(1));
+    assert_eq!(output.status.code(), Some(4));
     let stderr = text(&output.stderr);
     assert!(
         stderr.contains("start-up failed: driver: exited with status 1"),
@@ -403,7 +403,7 @@ fn the_processes_stop_when_the_supervisor_dies_and_a_new_start_cleans_up() {
     assert!(it.dapf(&["stop"]).status.success());
     it.assert_nothing_left(&pids);
     let output = it.dapf(&["stop"]);
-    assert_eq!(output.status.code(), Some(1));
+    assert_eq!(output.status.code(), Some(3));
     assert!(text(&output.stderr).contains("no supervisor is running"));
 }
 

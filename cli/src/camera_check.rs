@@ -38,13 +38,12 @@ use dapf_runtime::{LatestFrameReader, QueueReader, Trust};
 use dapf_scene::{RenderConfig, RenderTarget, Renderer, RobotBody};
 use serde::Serialize;
 
-use crate::record::tool_node;
 use crate::exit::{NO, NO_INSTANCE};
+use crate::record::tool_node;
 use crate::supervise::Instance;
 
 /// A frame is judged with a joint state at most this much older than its exposure, ns.
 pub(crate) const JOINT_MAX_AGE_NS: u64 = 50_000_000;
-
 
 /// `dapf camera check`.
 #[derive(Args, Debug)]

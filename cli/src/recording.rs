@@ -172,7 +172,12 @@ fn check_writable(file: &Path) -> Result<()> {
 pub(crate) fn check_writable_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir)
         .and_then(|()| tempfile_in(dir))
-        .map_err(|e| fail(BAD_INPUT, format!("{}: cannot write there: {e}", dir.display())))
+        .map_err(|e| {
+            fail(
+                BAD_INPUT,
+                format!("{}: cannot write there: {e}", dir.display()),
+            )
+        })
 }
 
 fn tempfile_in(dir: &Path) -> std::io::Result<()> {

@@ -439,7 +439,8 @@ pub fn status(args: StatusArgs) -> Result<ExitCode> {
     // With --json, no instance is a JSON answer too.
     let mut answer = |e: anyhow::Error| -> anyhow::Error {
         if args.json {
-            let json = serde_json::json!({"supervisor": null, "processes": [], "error": e.to_string()});
+            let json =
+                serde_json::json!({"supervisor": null, "processes": [], "error": e.to_string()});
             if let Err(write) = writeln!(out, "{json}") {
                 return write.into();
             }
@@ -569,7 +570,10 @@ fn newest_log(dir: &Path, process: &str) -> Result<PathBuf> {
         .map_err(|e| {
             fail(
                 NO_INSTANCE,
-                format!("no logs: {}: {e} (has the instance ever run?)", dir.display()),
+                format!(
+                    "no logs: {}: {e} (has the instance ever run?)",
+                    dir.display()
+                ),
             )
         })?
         .filter_map(|e| e.ok().map(|e| e.path()))

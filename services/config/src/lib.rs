@@ -735,15 +735,21 @@ fn syntax_error(text: &str, file: &str, e: &toml::de::Error) -> ConfigError {
         .span()
         .filter(|_| reason.starts_with("duplicate key"))
         .map(|span| {
-            let name = text[span.clone()].trim().trim_matches('"');
-            let table = text[..span.start]
+            let line_start = text[..span.start].rfind('\n').map_or(0, |i| i + 1);
+            let line = text[line_start..].lines().next().unwrap_or_default().trim();
+            let header = |l: &str| l.trim_matches(['[', ']']).trim().to_owned();
+            if line.starts_with('[') {
+                // A table defined twice.
+                return header(line);
+            }
+            let name = text[span].trim().trim_matches('"');
+            let table = text[..line_start]
                 .lines()
                 .rev()
                 .map(str::trim)
-                .find(|l| l.starts_with('[') && !l.starts_with("[["))
-                .map(|l| l.trim_matches(['[', ']']).trim());
+                .find(|l| l.starts_with('[') && !l.starts_with("[["));
             match table {
-                Some(table) if !name.contains('.') => format!("{table}.{name}"),
+                Some(table) if !name.contains('.') => format!("{}.{name}", header(table)),
                 _ => name.to_owned(),
             }
         })
@@ -841,20 +847,20 @@ mod schema_tests {
         );
         let bad = format!("{PROCS}[apf]\ncontroller = \"dls\"\nrho_m = -0.5\n");
         let e = parse(&bad).unwrap_err().to_string();
-        assert_eq!(e, "c.toml:7: apf.rho_m = -0.5: must be finite and > 0");
+        assert_eq!(e, "c.toml:7:1: apf.rho_m = -0.5: must be finite and > 0");
         let unknown = format!("{PROCS}[apf]\nrho = 0.5\n");
         let e = parse(&unknown).unwrap_err().to_string();
         assert!(
-            e.starts_with("c.toml:6: apf.rho: unknown field \"rho\""),
+            e.starts_with("c.toml:6:1: apf.rho: unknown key (allowed: controller, "),
             "{e}"
         );
         let nested = format!("{PROCS}[apf.singularity]\nlower = 0.99\nupper = 0.9\n");
         let e = parse(&nested).unwrap_err().to_string();
-        assert!(e.starts_with("c.toml:6: apf.singularity.lower"), "{e}");
+        assert!(e.starts_with("c.toml:6:1: apf.singularity.lower"), "{e}");
         let typo = format!("{PROCS}[apf]\nrho_m = 0.5\n[apff]\nx = 1\n");
         let e = parse(&typo).unwrap_err().to_string();
         assert!(
-            e.starts_with("c.toml:7: apff: unknown section [apff]"),
+            e.starts_with("c.toml:7:1: apff: unknown section [apff]"),
             "{e}"
         );
         // Without schemas (a stage process's own reading) neither is checked.
@@ -896,7 +902,7 @@ mod schema_tests {
         .unwrap_err()
         .to_string();
         assert!(
-            e.starts_with("c.toml:4: processes.apf.live: \"apf.rate_hz\" does not apply live"),
+            e.starts_with("c.toml:4:1: processes.apf.live: \"apf.rate_hz\" does not apply live"),
             "{e}"
         );
         assert!(parse(&format!(
@@ -957,8 +963,8 @@ rate_hz = 500.0
         let err = parse(&text).unwrap_err();
         assert_eq!(
             err.to_string(),
-            "config/default.toml:7: processes.camera.restart: unknown variant \"sometimes\", \
-             expected one of never, on-failure, always"
+            "config/default.toml:7:1: processes.camera.restart: unknown variant \"sometimes\" \
+             (allowed: never, on-failure, always)"
         );
     }
 
@@ -966,9 +972,11 @@ rate_hz = 500.0
     fn unknown_fields_are_rejected_with_their_line() {
         let text = BASE.replace("state_dir", "stat_dir");
         let err = parse(&text).unwrap_err();
-        assert_eq!(err.line, Some(3), "{err}");
+        assert_eq!((err.line, err.column), (Some(3), Some(1)), "{err}");
+        assert_eq!(err.key, "supervisor.stat_dir", "{err}");
         assert!(
-            err.to_string().contains("unknown field \"stat_dir\""),
+            err.to_string()
+                .contains("unknown key (allowed: state_dir, "),
             "{err}"
         );
         let text = BASE.replace("depends_on", "depend_on");
@@ -990,7 +998,7 @@ rate_hz = 500.0
         let err = parse(&text).unwrap_err();
         assert_eq!(
             err.to_string(),
-            "config/default.toml:12: processes.apf.depends_on: \"kamera\" is not a process"
+            "config/default.toml:12:1: processes.apf.depends_on: \"kamera\" is not a process"
         );
         let text = BASE.replace(
             "sections = [\"camera\"]",
@@ -998,6 +1006,8 @@ rate_hz = 500.0
         );
         let err = parse(&text).unwrap_err();
         assert!(err.reason.contains("dependency cycle"), "{err}");
+        // At a `depends_on` of the cycle, not at another table.
+        assert!(err.key.ends_with(".depends_on"), "{err}");
         let text = BASE.replace("live = [\"camera.gain\"]", "live = [\"apf_test.gain\"]");
         assert_eq!(parse(&text).unwrap_err().key, "processes.camera.live");
     }

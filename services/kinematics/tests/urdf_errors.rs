@@ -38,7 +38,10 @@ fn missing_file_names_the_path() {
 fn prismatic_joint_is_unsupported() {
     let e = err(&robot(&joint("slide", "prismatic", "a", "b", LIMIT)));
     assert!(e.contains("joint 'slide' is prismatic"), "{e}");
-    assert!(e.starts_with("test.urdf: ") && !e.contains("Isometry"), "{e}");
+    assert!(
+        e.starts_with("test.urdf: ") && !e.contains("Isometry"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -545,7 +545,7 @@ mod tests {
         // A wrong type names the scene file, its line and the key.
         std::fs::write(&scene, "[run]\nduration_s = 3.0\nhold = \"yes\"\n").unwrap();
         let err = SceneFile::load(&scene, &base).unwrap_err().to_string();
-        assert!(err.contains("scene.toml:3: run.hold"), "{err}");
+        assert!(err.contains("scene.toml:3:1: run.hold"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

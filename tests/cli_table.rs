@@ -295,6 +295,12 @@ const CASES: &[Case] = &[
         0,
         "controller    dls",
     ),
+    case(
+        "apf eval",
+        "@grey-png",
+        2,
+        "grey.png: is grey 8-bit, expected grey 16-bit",
+    ),
     // Bad arguments stay 2 and name the argument.
     case("scenario nosuch", "", 2, "expected one of"),
     case("record info {tmp}/missing.mcap", "", 2, "missing.mcap"),
@@ -418,6 +424,13 @@ fn write_files(tmp: &Path) {
                 1,
             ),
     );
+    let grey = std::fs::File::create(tmp.join("grey.png")).expect("grey.png");
+    let mut encoder = png::Encoder::new(grey, 4, 4);
+    encoder.set_color(png::ColorType::Grayscale);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().expect("png header");
+    writer.write_image_data(&[0; 16]).expect("png data");
+    writer.finish().expect("png end");
     std::fs::create_dir_all(state.join("log")).expect("log dir");
     std::fs::write(
         state.join("log/apf.out"),
@@ -453,6 +466,12 @@ fn every_message_names_its_cause() {
     write_files(&tmp);
     let scene =
         std::fs::read_to_string(root().join("examples/scenes/no_obstacle.jsonl")).expect("scene");
+    // The first scene, with its depth from an 8-bit PNG.
+    let mut first: serde_json::Value =
+        serde_json::from_str(scene.lines().next().expect("a scene")).expect("scene JSON");
+    first["obstacles"] = serde_json::json!([]);
+    first["depth_png"] = serde_json::json!(tmp.join("grey.png"));
+    let grey_scene = format!("{first}\n");
     let mut failures = Vec::new();
     for case in CASES {
         let (dir, args) = match case.args.strip_prefix(ELSEWHERE) {
@@ -466,12 +485,12 @@ fn every_message_names_its_cause() {
                     .replace("{root}", &root().display().to_string())
             })
             .collect();
-        let stdin = if case.stdin == "@scene" {
-            scene.as_str()
-        } else {
-            case.stdin
+        let stdin = match case.stdin {
+            "@scene" => scene.clone(),
+            "@grey-png" => grey_scene.clone(),
+            other => other.to_owned(),
         };
-        let out = run(&dir, &args, stdin);
+        let out = run(&dir, &args, &stdin);
         let text = format!(
             "{}{}",
             String::from_utf8_lossy(&out.stdout),

@@ -185,6 +185,17 @@ fn frame_index(name: &str, prefix: &str) -> Option<u64> {
         .flatten()
 }
 
+/// A PNG colour type as a user names it (`grey`, `RGB`), not its Rust name.
+fn color_name(color: png::ColorType) -> &'static str {
+    match color {
+        png::ColorType::Grayscale => "grey",
+        png::ColorType::Rgb => "RGB",
+        png::ColorType::Indexed => "palette",
+        png::ColorType::GrayscaleAlpha => "grey+alpha",
+        png::ColorType::Rgba => "RGBA",
+    }
+}
+
 /// Reads the header of `path` and checks colour type, bit depth and size.
 fn open_png(
     path: &Path,
@@ -200,8 +211,11 @@ fn open_png(
     let info = reader.info();
     if (info.color_type, info.bit_depth) != (color, depth) {
         return Err(format!(
-            "is {:?} {}-bit, expected {color:?} {}-bit",
-            info.color_type, info.bit_depth as u8, depth as u8
+            "is {} {}-bit, expected {} {}-bit",
+            color_name(info.color_type),
+            info.bit_depth as u8,
+            color_name(color),
+            depth as u8
         ));
     }
     if (info.width, info.height) != (width, height) {

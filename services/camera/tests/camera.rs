@@ -287,7 +287,7 @@ fn replay_round_trip_is_byte_identical() {
     assert!(err.path.ends_with("color_000002.png"));
     assert!(
         err.to_string()
-            .contains("is Rgb 8-bit, expected Grayscale 16-bit"),
+            .contains("is RGB 8-bit, expected grey 16-bit"),
         "{err}"
     );
 

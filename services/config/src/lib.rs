@@ -860,7 +860,7 @@ mod schema_tests {
         let typo = format!("{PROCS}[apf]\nrho_m = 0.5\n[apff]\nx = 1\n");
         let e = parse(&typo).unwrap_err().to_string();
         assert!(
-            e.starts_with("c.toml:7:1: apff: unknown section [apff]"),
+            e.starts_with("c.toml:7:2: apff: unknown section [apff]"),
             "{e}"
         );
         // Without schemas (a stage process's own reading) neither is checked.

@@ -146,7 +146,7 @@ mod tests {
         let s = sections("[stage.inner]\ngian = 1.0\n");
         let e = typed::<Stage>(&s, "stage").unwrap_err();
         assert_eq!(e.key, "stage.inner.gian", "{e}");
-        assert!(e.reason.starts_with("unknown field \"gian\""), "{e}");
+        assert_eq!(e.reason, "unknown key (allowed: gain)", "{e}");
         assert!(typed::<Stage>(&Sections::new(), "stage").is_ok());
     }
 

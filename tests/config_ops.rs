@@ -368,12 +368,16 @@ fn default_text(it: &Instance) -> String {
 
 /// `file:line: key` of the line of `bad` that holds `at`.
 fn expected(file: &std::path::Path, text: &str, b: &Bad) -> String {
-    let line = text
+    let (index, at) = text
         .lines()
-        .position(|l| l.contains(b.at))
-        .unwrap_or_else(|| panic!("`{}` is in no line of the bad file", b.at))
-        + 1;
-    format!("{}:{line}: {}", file.display(), b.key)
+        .enumerate()
+        .find(|(_, l)| l.contains(b.at))
+        .unwrap_or_else(|| panic!("`{}` is in no line of the bad file", b.at));
+    // The column of the key's own name (its last part, without an index) on that line.
+    let name = b.key.rsplit('.').next().unwrap_or(b.key);
+    let name = name.split('[').next().unwrap_or(name);
+    let column = at.find(name).map_or(1, |i| at[..i].chars().count() + 1);
+    format!("{}:{}:{column}: {}", file.display(), index + 1, b.key)
 }
 
 #[test]

@@ -317,7 +317,7 @@ fn a_broken_config_is_rejected_with_its_line_and_the_old_one_keeps_running() {
     let message = after["supervisor"]["last_reload"]
         .as_str()
         .unwrap_or_default();
-    assert!(message.contains(&format!(":{line}: ")), "{message}");
+    assert!(message.contains(&format!(":{line}:1: ")), "{message}");
     std::thread::sleep(Duration::from_millis(300));
     let after = it.status();
     assert!(Instance::all_healthy(&after), "{after:#}");

@@ -100,13 +100,16 @@ pub fn typed<T: DeserializeOwned>(sections: &Sections, section: &str) -> Result<
     let table = sections.get(section).cloned().unwrap_or_default();
     serde_path_to_error::deserialize(Value::Table(table)).map_err(|e| {
         let path = e.path().to_string();
-        let inner = e.into_inner();
-        let reason = inner.message().trim().replace('`', "\"");
-        let key = if path == "." {
+        let (field, reason) = crate::plain_reason(e.into_inner().message());
+        let mut key = if path == "." {
             section.to_owned()
         } else {
             format!("{section}.{path}")
         };
+        // An unknown key: its own name, not its table's.
+        if let Some(field) = field.filter(|f| !key.ends_with(&format!(".{f}"))) {
+            key = format!("{key}.{field}");
+        }
         SchemaError { key, reason }
     })
 }
@@ -143,7 +146,7 @@ mod tests {
         let s = sections("[stage.inner]\ngian = 1.0\n");
         let e = typed::<Stage>(&s, "stage").unwrap_err();
         assert_eq!(e.key, "stage.inner.gian", "{e}");
-        assert!(e.reason.starts_with("unknown field \"gian\""), "{e}");
+        assert_eq!(e.reason, "unknown key (allowed: gain)", "{e}");
         assert!(typed::<Stage>(&Sections::new(), "stage").is_ok());
     }
 

@@ -379,7 +379,7 @@ fn phase(setup: Setup, rate_hz: f64, seconds: u64, record: bool) -> Phase {
     it.start();
     let stop = Arc::new(AtomicBool::new(false));
     // No frame subscriber: the recorder phase's `dapf record` takes that slot.
-    let observed = recorder(&it.prefix, stop.clone(), false);
+    let observed = recorder(&it.prefix, stop.clone(), None);
     wait_healthy(&it, setup.names, Duration::from_secs(30));
     let mut recorder = record.then(|| RecorderRun::start(&it, seconds));
     let begin = Instant::now();

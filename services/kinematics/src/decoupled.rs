@@ -5,12 +5,15 @@
 //! Everything here is derived from the chain itself — no typed-in link lengths. A chain is
 //! *UR-type* when joint 1 is perpendicular to joint 2 and meets it, joints 2, 3 and 4 are
 //! parallel, joint 5 meets joint 4 at a right angle and joint 6 meets joint 5 at a right
-//! angle, with the TCP on joint 6's axis. Then (docs/equations.md's reading of the thesis):
+//! angle, with the flange on joint 6's axis. The decoupled model belongs to the flange: a
+//! tool ([`Model::tool`]) is a fixed transform after it, anywhere (the IK solves for the
+//! flange pose the target TCP pose implies). Then (docs/equations.md's reading of the
+//! thesis):
 //!
 //! * the decoupling point **B** is where the wrist-1 and wrist-2 axes meet. It lies on
 //!   joint 4's axis, so it is a point of link 3 and depends on q1..q3 only (eq. 4.6);
-//! * |BE| is constant (E, the TCP, lies on joint 6's axis; BE is perpendicular to nothing
-//!   that moves it), and β is the angle between BE and joint 6's axis;
+//! * |BE| is constant (E, the flange, lies on joint 6's axis; BE is perpendicular to
+//!   nothing that moves it), and β is the angle between BE and joint 6's axis;
 //! * the decoupled Jacobian stacks the linear velocity of B over the angular velocity of
 //!   the end effector (eq. 4.10–4.12), so J12 = 0 *exactly* (B does not move with joints
 //!   4–6 by construction, not by round-off) and |J| = |J11|·|J22| (eq. 4.16).
@@ -58,17 +61,17 @@ pub enum DecoupleError {
 pub struct DecoupledModel {
     /// B in link frame 3 (after joint 3).
     b_in_link3: Vector3<f64>,
-    /// W (where joints 5 and 6 meet) in the TCP frame.
-    w_in_tcp: Vector3<f64>,
-    /// Joint 6's axis in the TCP frame.
-    axis6_in_tcp: Vector3<f64>,
-    /// A unit vector perpendicular to joint 6's axis, in joint 6's frame.
+    /// W (where joints 5 and 6 meet) in the last link's frame.
+    w_in_last_link: Vector3<f64>,
+    /// Joint 6's axis in the last link's frame.
+    axis6_in_last_link: Vector3<f64>,
+    /// A unit vector perpendicular to joint 6's axis, in the last link's frame.
     axis6_normal: Vector3<f64>,
     /// Joint 5's axis in joint 4's frame (before joint 4 rotates), and joint 6's in 5's.
     axis5_in_joint4: Vector3<f64>,
     axis6_in_joint5: Vector3<f64>,
-    /// The model's fixed transform from the last link to the TCP.
-    last_link_to_tcp: Frame,
+    /// The model's fixed transform from the TCP (flange and tool) back to the last link.
+    tcp_to_last_link: Frame,
     be_m: f64,
     beta_rad: f64,
     /// Signed distance from B to W along joint 5's axis.
@@ -238,9 +241,11 @@ impl DecoupledModel {
         check("joint 5 meets joint 4", gap45)?;
         let (w, gap56) = line_intersection(p(4), z(4), p(5), z(5));
         check("joint 6 meets joint 5", gap56)?;
-        let tcp = ws.tcp().translation.vector;
-        let off = (tcp - p(5)) - z(5) * (tcp - p(5)).dot(&z(5));
-        check("the TCP lies on joint 6's axis", off.norm())?;
+        // The flange, not the TCP: a tool is a fixed transform after the decoupled model.
+        let last = *ws.link_frame(5);
+        let flange = (last * model.flange()).translation.vector;
+        let off = (flange - p(5)) - z(5) * (flange - p(5)).dot(&z(5));
+        check("the flange lies on joint 6's axis", off.norm())?;
 
         let perp = |v: Vector3<f64>| v - z(1) * v.dot(&z(1));
         let upper = perp(p(2) - p(1));
@@ -266,19 +271,17 @@ impl DecoupledModel {
         let elbow_phase = Angle::of(fore.dot(&e1), fore.dot(&e2));
         let elbow_sign = z(1).dot(&z(2)).signum();
 
-        let be = tcp - b;
-        let tcp_frame = ws.tcp();
-        let last = ws.link_frame(5);
+        let be = flange - b;
         let axis6_local = last.rotation.inverse() * z(5);
         let axis6_normal = any_perpendicular(&axis6_local);
         Ok(Self {
             b_in_link3: ws.link_frame(2).inverse_transform_point(&b.into()).coords,
-            w_in_tcp: tcp_frame.inverse_transform_point(&w.into()).coords,
-            axis6_in_tcp: tcp_frame.rotation.inverse() * z(5),
+            w_in_last_link: last.inverse_transform_point(&w.into()).coords,
+            axis6_in_last_link: axis6_local,
             axis6_normal,
             axis5_in_joint4: joint_axis_in_parent(model, 4),
             axis6_in_joint5: joint_axis_in_parent(model, 5),
-            last_link_to_tcp: model.last_link_to_tcp(),
+            tcp_to_last_link: model.last_link_to_tcp().inverse(),
             be_m: be.norm(),
             beta_rad: be.cross(&z(5)).norm().atan2(be.dot(&z(5))),
             b_to_w_m: (w - b).dot(&z(4)),
@@ -295,7 +298,7 @@ impl DecoupledModel {
         })
     }
 
-    /// |BE|, m: constant distance from the decoupling point to the TCP (eq. 4.1).
+    /// |BE|, m: constant distance from the decoupling point to the flange (eq. 4.1).
     #[must_use]
     pub fn be_m(&self) -> f64 {
         self.be_m
@@ -407,7 +410,8 @@ impl DecoupledModel {
 
     /// Every IK solution (up to 8) for a TCP pose, each wrapped into the joint limits and
     /// verified by forward kinematics (thesis §4.3 steps 1–5, eq. 7.7–7.10, solved on the
-    /// chain's own geometry). Allocates nothing.
+    /// chain's own geometry). The model's tool is taken off first: the solve is for the
+    /// flange pose the TCP pose implies. Allocates nothing.
     pub fn inverse_kinematics(
         &self,
         model: &Model,
@@ -430,9 +434,14 @@ impl DecoupledModel {
                 error: ortho.max(det),
             });
         }
+        // The pose of the last link that the target implies (the tool and the flange taken
+        // off), shared by all branches.
+        let last_target = target * self.tcp_to_last_link;
         // Step 1: the wrist point W and joint 6's axis from the pose (eq. 4.3).
-        let w = target.transform_point(&self.w_in_tcp.into()).coords;
-        let z6 = target.rotation * self.axis6_in_tcp;
+        let w = last_target
+            .transform_point(&self.w_in_last_link.into())
+            .coords;
+        let z6 = last_target.rotation * self.axis6_in_last_link;
         // q1 (eq. 7.7): W lies in the arm plane, at the shoulder offset from joint 1's axis.
         let rel = w - self.p1;
         let u = self.z2_ref;
@@ -455,9 +464,7 @@ impl DecoupledModel {
         let mut closest = f64::INFINITY;
         let mut any_raw = false;
         let joints = model.joints();
-        // The pose of the last link that the target implies, and the target's image of the
-        // reference normal of joint 6 (both shared by all branches).
-        let last_target = target * self.last_link_to_tcp.inverse();
+        // The target's image of the reference normal of joint 6.
         let n6_target = last_target.rotation * self.axis6_normal;
         for delta in [Angle::from_cs(cd, sd), Angle::from_cs(cd, -sd)] {
             let q1 = psi.add(&delta);

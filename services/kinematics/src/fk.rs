@@ -25,6 +25,39 @@ pub enum FkError {
         /// The value.
         value: f64,
     },
+    /// A joint value lies outside the joint's limits by more than [`LIMIT_TOLERANCE_RAD`].
+    #[error(
+        "q[{index}] (joint '{joint}') = {value} rad lies outside its limits [{lower:.6}, {upper:.6}] rad{}",
+        degrees_hint(*value, *lower, *upper)
+    )]
+    OutOfLimits {
+        /// Joint index (0-based).
+        index: usize,
+        /// Joint name.
+        joint: String,
+        /// The value, rad.
+        value: f64,
+        /// Lower limit, rad.
+        lower: f64,
+        /// Upper limit, rad.
+        upper: f64,
+    },
+}
+
+/// How far, rad, [`check_q_limits`] lets a joint value pass a limit: round-off of a value
+/// printed with 5 decimals (a limit of 2π typed as 6.28319) passes, a mistake does not.
+pub const LIMIT_TOLERANCE_RAD: f64 = 1e-4;
+
+/// "; radians expected (… degrees would be … rad)" when `value` looks like degrees: more
+/// than 1 rad beyond a limit, and within the limits read as degrees.
+fn degrees_hint(value: f64, lower: f64, upper: f64) -> String {
+    let rad = value.to_radians();
+    let beyond = (lower - value).max(value - upper);
+    if beyond > 1.0 && rad >= lower && rad <= upper {
+        format!("; radians expected ({value} degrees would be {rad:.6} rad)")
+    } else {
+        String::new()
+    }
 }
 
 /// Caller-owned buffers for every kinematics algorithm of one [`Model`].
@@ -113,6 +146,25 @@ pub fn check_q(model: &Model, q: &[f64]) -> Result<(), FkError> {
     }
     if let Some((index, &value)) = q.iter().enumerate().find(|(_, v)| !v.is_finite()) {
         return Err(FkError::NonFinite { index, value });
+    }
+    Ok(())
+}
+
+/// Checks `q` with [`check_q`], then that every value lies within its joint's limits
+/// (within [`LIMIT_TOLERANCE_RAD`]): for joint values a user typed.
+pub fn check_q_limits(model: &Model, q: &[f64]) -> Result<(), FkError> {
+    check_q(model, q)?;
+    for (index, (&value, joint)) in q.iter().zip(model.joints()).enumerate() {
+        let l = &joint.limits;
+        if value < l.lower_rad - LIMIT_TOLERANCE_RAD || value > l.upper_rad + LIMIT_TOLERANCE_RAD {
+            return Err(FkError::OutOfLimits {
+                index,
+                joint: joint.name.clone(),
+                value,
+                lower: l.lower_rad,
+                upper: l.upper_rad,
+            });
+        }
     }
     Ok(())
 }

@@ -50,8 +50,9 @@ pub use decoupled::{
 };
 pub use dls::{Wdls, WdlsParams, WdlsReport};
 pub use fk::{
-    check_q, control_point_jacobian, forward_kinematics, forward_kinematics_unchecked,
-    tcp_jacobian, ControlPoint, ControlPointError, FkError, Workspace,
+    check_q, check_q_limits, control_point_jacobian, forward_kinematics,
+    forward_kinematics_unchecked, tcp_jacobian, ControlPoint, ControlPointError, FkError,
+    Workspace, LIMIT_TOLERANCE_RAD,
 };
 pub use model::{DhRow, Joint, JointLimits, Model, ModelBuildError, MAX_JOINTS};
 pub use robots::{builtin, BUILTIN_ROBOTS, SUPSI_URDF};

@@ -401,6 +401,78 @@ fn ik_round_trip_on_ten_thousand_random_poses() {
 }
 
 #[test]
+fn an_offset_tool_keeps_the_decoupled_model_and_its_ik() {
+    // A gripper off the flange axis and tilted (issue 16 item 1): the decoupled model
+    // belongs to the flange, so B, |BE| and β do not change, and the IK solves through it.
+    let tool = Frame::from_parts(
+        nalgebra::Translation3::new(0.1, -0.04, 0.2),
+        nalgebra::Rotation3::from_euler_angles(0.3, 0.5236, -1.1),
+    );
+    let mut rng = rng();
+    for name in ["ur10e", "supsi"] {
+        let flange = builtin(name).unwrap();
+        let model = flange.clone().with_tool(tool);
+        let bare = DecoupledModel::new(&flange).unwrap();
+        let dec = DecoupledModel::new(&model).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!((dec.be_m(), dec.beta_rad()), (bare.be_m(), bare.beta_rad()));
+        let (mut ws, mut wf) = (Workspace::new(&model), Workspace::new(&flange));
+        let mut check = Workspace::new(&model);
+        let mut sols = IkSolutions::new();
+        for _ in 0..1000 {
+            let q = random_q(&mut rng);
+            let target = fk(&model, &mut ws, &q);
+            // The TCP is the flange followed by the tool.
+            let (dp, dr) = pose_error(&target, &(fk(&flange, &mut wf, &q) * tool));
+            assert!(dp < 1e-12 && dr < 1e-12);
+            assert_eq!(dec.decoupling_point(&ws), bare.decoupling_point(&wf));
+            dec.inverse_kinematics(&model, &target, &mut sols)
+                .unwrap_or_else(|e| panic!("{name} {q:?}: {e}"));
+            for s in sols.as_slice() {
+                let (dp, dr) = pose_error(&fk(&model, &mut check, s), &target);
+                assert!(dp < 1e-6 && dr < 1e-6, "{name} {s:?}: {dp} {dr}");
+            }
+            let found = sols
+                .as_slice()
+                .iter()
+                .any(|s| s.iter().zip(&q).all(|(a, b)| same_angle(*a, *b, 1e-5)));
+            assert!(found, "{name}: {q:?} not among {:?}", sols.as_slice());
+        }
+    }
+}
+
+#[test]
+fn check_q_limits_names_the_joint_and_hints_at_degrees() {
+    let model = builtin("ur10e").unwrap();
+    let tau = 2.0 * PI;
+    assert_eq!(
+        check_q_limits(&model, &[0.3, -1.2, 1.4, -1.0, 1.2, 0.5]),
+        Ok(())
+    );
+    // 2π printed with 5 decimals passes; a hair beyond the tolerance does not.
+    assert_eq!(
+        check_q_limits(&model, &[6.28319, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        Ok(())
+    );
+    let e = check_q_limits(&model, &[0.0, tau + 2e-4, 0.0, 0.0, 0.0, 0.0]).unwrap_err();
+    assert!(matches!(e, FkError::OutOfLimits { index: 1, .. }), "{e}");
+    assert!(!e.to_string().contains("radians expected"), "{e}");
+    // −90 (degrees by mistake) is refused with the hint.
+    let e = check_q_limits(&model, &[0.0, -90.0, 90.0, 0.0, 0.0, 0.0]).unwrap_err();
+    let joint = &model.joints()[1].name;
+    assert_eq!(
+        e.to_string(),
+        format!(
+            "q[1] (joint '{joint}') = -90 rad lies outside its limits [-6.283185, 6.283185] \
+             rad; radians expected (-90 degrees would be -1.570796 rad)"
+        )
+    );
+    assert!(matches!(
+        check_q_limits(&model, &[0.0; 5]),
+        Err(FkError::WrongLength { .. })
+    ));
+}
+
+#[test]
 fn ik_rejects_unreachable_and_invalid_poses() {
     let model = builtin("ur10e").unwrap();
     let dec = DecoupledModel::new(&model).unwrap();

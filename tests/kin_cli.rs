@@ -24,13 +24,13 @@ fn run(args: &[&str], stdin: &str) -> Output {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn dapf");
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(stdin.as_bytes())
-        .unwrap();
-    child.wait_with_output().unwrap()
+    // Written from a thread: a large input would otherwise fill the pipes both ways.
+    let mut pipe = child.stdin.take().unwrap();
+    let input = stdin.to_owned();
+    let writer = std::thread::spawn(move || pipe.write_all(input.as_bytes()));
+    let out = child.wait_with_output().unwrap();
+    writer.join().unwrap().unwrap();
+    out
 }
 
 fn json_lines(out: &Output) -> Vec<Value> {
@@ -208,6 +208,145 @@ fn tool_offset_moves_the_tcp_along_the_flange_axis() {
     }
 }
 
+/// The tool of issue 16: off joint 6's axis and turned about all three axes.
+const TOOL: &str = "0.1,-0.04,0.2,0.3,0.5236,-1.1";
+
+#[test]
+fn ik_with_an_offset_tool_round_trips_a_thousand_random_poses_through_fk() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(16);
+    let qs: Vec<[f64; 6]> = (0..1000)
+        .map(|_| std::array::from_fn(|_| rng.random_range(-3.1..3.1)))
+        .collect();
+    let input: String = qs
+        .iter()
+        .map(|q| format!("{}\n", serde_json::json!(q)))
+        .collect();
+    let tool = ["--tool", TOOL];
+    let poses = json_lines(&run(
+        &[&["kin", "fk", "--json"][..], &tool].concat(),
+        &input,
+    ));
+    assert_eq!(poses.len(), qs.len());
+    let targets: String = poses.iter().map(|p| format!("{}\n", p["tcp"])).collect();
+    let ik = json_lines(&run(
+        &[&["kin", "ik", "--json"][..], &tool].concat(),
+        &targets,
+    ));
+    assert_eq!(ik.len(), qs.len());
+    // Every solution of every pose back through fk with the same tool.
+    let mut solutions = String::new();
+    let mut owner = Vec::new();
+    for (k, line) in ik.iter().enumerate() {
+        assert!(line.get("error").is_none(), "pose {k}: {line}");
+        let sols = line["solutions"].as_array().unwrap();
+        assert!(!sols.is_empty(), "pose {k}");
+        // The configuration the pose came from is among them.
+        assert!(
+            sols.iter().any(|s| numbers(s)
+                .iter()
+                .zip(&qs[k])
+                .all(|(a, b)| (a - b).abs() < 1e-6)),
+            "pose {k}: {:?} not among {sols:?}",
+            qs[k]
+        );
+        for s in sols {
+            solutions.push_str(&format!("{s}\n"));
+            owner.push(k);
+        }
+    }
+    let back = json_lines(&run(
+        &[&["kin", "fk", "--json"][..], &tool].concat(),
+        &solutions,
+    ));
+    assert_eq!(back.len(), owner.len());
+    let mut worst: f64 = 0.0;
+    for (b, &k) in back.iter().zip(&owner) {
+        let target = &poses[k]["tcp"];
+        let rows = |v: &Value| -> Vec<f64> {
+            v["rotation"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .flat_map(numbers)
+                .collect()
+        };
+        let d = numbers(&b["tcp"]["position"])
+            .iter()
+            .zip(numbers(&target["position"]))
+            .chain(rows(&b["tcp"]).iter().zip(rows(target)))
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        worst = worst.max(d);
+    }
+    assert!(worst < 1e-6, "worst pose error {worst:e}");
+    // Most poses keep all eight branches: the tool did not cost solutions.
+    assert!(owner.len() > 6 * qs.len(), "{} solutions", owner.len());
+}
+
+#[test]
+fn ik_takes_the_rotation_or_the_rpy_that_fk_printed() {
+    let text = String::from_utf8(run(&["kin", "fk", "--tool", TOOL, "--q", Q], "").stdout).unwrap();
+    // The rows after "tcp": position, three rotation rows and rpy, 5 decimals each.
+    let printed: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .take(5)
+        .map(|l| {
+            let inner = &l[l.find('[').unwrap() + 1..l.find(']').unwrap()];
+            inner
+                .split(',')
+                .map(|t| t.trim().parse().unwrap())
+                .collect()
+        })
+        .collect();
+    let q: Vec<f64> = Q.split(',').map(|t| t.parse().unwrap()).collect();
+    for pose in [
+        serde_json::json!({"position": printed[0], "rotation": &printed[1..4]}),
+        serde_json::json!({"position": printed[0], "rpy": printed[4]}),
+    ] {
+        let out = run(
+            &[
+                "kin",
+                "ik",
+                "--json",
+                "--tool",
+                TOOL,
+                "--pose",
+                &pose.to_string(),
+            ],
+            "",
+        );
+        let line = json_lines(&out).remove(0);
+        let sols = line["solutions"].as_array().unwrap();
+        // 5 decimals of the pose move the solution by about 1e-5 rad.
+        assert!(
+            sols.iter()
+                .any(|s| numbers(s).iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-4)),
+            "{pose}: {sols:?}"
+        );
+    }
+}
+
+#[test]
+fn an_offset_tool_keeps_the_decoupled_model() {
+    // Issue 16 item 1: the stock UR10e with a gripper off the flange axis.
+    let plain = json_lines(&run(&["kin", "fk", "--json", "--q", Q], ""));
+    for cmd in ["fk", "jacobian", "singularity"] {
+        let tooled = json_lines(&run(
+            &["kin", cmd, "--json", "--tool", "0.1,0,0.2", "--q", Q],
+            "",
+        ));
+        if cmd == "fk" {
+            // B belongs to the arm, not to the tool.
+            assert_eq!(tooled[0]["decoupling_point"], plain[0]["decoupling_point"]);
+        }
+    }
+    let text =
+        String::from_utf8(run(&["kin", "fk", "--tool", "0.1,0,0.2", "--q", Q], "").stdout).unwrap();
+    assert!(text.contains("|BE| = 0.16718 m"), "{text}");
+}
+
 fn fails(args: &[&str], stdin: &str, code: i32, message: &str) {
     let out = run(args, stdin);
     let err = String::from_utf8_lossy(&out.stderr);
@@ -250,6 +389,7 @@ fn bad_input_gives_clear_errors() {
         "/nonexistent.urdf",
     );
     fails(&["kin", "ik", "--pose", "{}"], "", 2, "--pose: expected");
+    // Not a rotation: bad input (exit 2), not "no IK solution" (exit 1).
     fails(
         &[
             "kin",
@@ -258,8 +398,35 @@ fn bad_input_gives_clear_errors() {
             r#"{"position":[0.5,0,0.5],"rotation":[[1,1,0],[0,1,0],[0,0,1]]}"#,
         ],
         "",
-        1,
+        2,
+        "--pose: \"rotation\" is not a rotation matrix: its orthonormality error (largest of \
+         |RᵀR − I| and |det R − 1|) is 1.00e0, beyond the tolerance 1e-3",
+    );
+    fails(
+        &["kin", "ik"],
+        "{\"position\":[0.5,0,0.5],\"rpy\":[0,0,0],\"rotation\":[[1,0,0],[0,1,0],[0,0,1]]}\n",
+        2,
+        "stdin line 1: the pose has both \"rotation\" and \"rpy\": give one",
+    );
+    fails(
+        &["kin", "ik", "--pose", r#"{"position":[0.5,0,0.5]}"#],
         "",
+        2,
+        "--pose: the pose has neither \"rotation\" nor \"rpy\"",
+    );
+    // Joint values outside the limits (degrees by mistake): exit 2, naming the joint.
+    fails(
+        &["kin", "fk", "--q", "0,-90,90,0,0,0"],
+        "",
+        2,
+        "--q: joint values for ur10e: q[1] (joint 'joint_2') = -90 rad lies outside its \
+         limits [-6.283185, 6.283185] rad; radians expected (-90 degrees would be -1.570796 rad)",
+    );
+    fails(
+        &["kin", "singularity"],
+        "[0,0,0,0,0,0]\n[0,0,0,0,0,6.3]\n",
+        2,
+        "stdin line 2: joint values for ur10e: q[5] (joint 'joint_6') = 6.3 rad lies outside",
     );
     // An unreachable pose: exit 1, the line still printed with its reason.
     let out = run(

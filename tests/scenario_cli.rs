@@ -201,3 +201,31 @@ fn a_scene_file_runs_into_its_out_dir_and_bad_keys_name_file_and_line() {
     let out = scenario(&["run"]);
     assert_eq!(out.status.code(), Some(2));
 }
+
+#[test]
+fn the_pick_and_place_loop_runs_with_an_offset_tilted_gripper() {
+    // examples/scenario/gripper_pick_place.toml: task.tool 0.05 m off the flange axis,
+    // 0.15 m out, 30° about y; the task loop once, no obstacle.
+    let dir = scratch("scenario_gripper");
+    let out = dir.join("gripper");
+    let stdout = ok(&scenario(&[
+        "run",
+        "examples/scenario/gripper_pick_place.toml",
+        "--controller",
+        "dapf",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    assert!(stdout.starts_with("gripper_pick_place "), "{stdout}");
+    let text = std::fs::read_to_string(out.join("metrics.json")).unwrap();
+    let m: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(m["loops_completed"], 1, "{text}");
+    assert_eq!(m["joint_limit_violations"], 0, "{text}");
+    assert_eq!(m["protective_stops"]["events"], 0, "{text}");
+    // The TCP (the gripper's) followed its reference.
+    assert!(m["final_tcp_error_m"].as_f64().unwrap() < 0.01, "{text}");
+    assert!(
+        m["tcp_max_displacement_m"].as_f64().unwrap() < 0.05,
+        "{text}"
+    );
+}

@@ -224,7 +224,7 @@ pub fn run(args: ApfArgs) -> Result<ExitCode> {
 }
 
 fn camera(c: &CameraJson) -> Result<Camera> {
-    let pose = c.pose.to_frame();
+    let pose = c.pose.to_frame().context("camera pose")?;
     Ok(Camera::new(
         Intrinsics {
             fx: c.fx,

@@ -14,8 +14,8 @@ use clap::{Args, Subcommand, ValueEnum};
 use dapf_kinematics as kin;
 use kin::{DecoupledModel, Frame, IkSolutions, Model, Workspace};
 
-use crate::pose::PoseJson;
-use nalgebra::{Matrix6, Rotation3, Translation3, Vector3};
+use crate::pose::{PoseJson, POSE_FORMAT};
+use nalgebra::{Matrix6, Vector3};
 use serde::Serialize;
 
 /// Arguments of `dapf kin`.
@@ -52,7 +52,9 @@ struct RobotArgs {
     /// Tip link of the URDF chain (default: tool0, else the only leaf).
     #[arg(long, value_name = "LINK", requires = "urdf")]
     tip: Option<String>,
-    /// TCP offset from the flange: x,y,z[,roll,pitch,yaw] in m and rad.
+    /// The tool: the TCP's offset from the flange, x,y,z[,roll,pitch,yaw] in m and rad
+    /// (ZYX: R = Rz(yaw)·Ry(pitch)·Rx(roll)). Any offset and turn: the decoupled model
+    /// belongs to the flange.
     #[arg(long, value_name = "X,Y,Z[,R,P,Y]", value_parser = parse_numbers, allow_hyphen_values = true)]
     tool: Option<Numbers>,
     /// One JSON object per input line instead of text.
@@ -64,7 +66,8 @@ struct RobotArgs {
 struct PerConfig {
     #[command(flatten)]
     robot: RobotArgs,
-    /// Joint values in rad, comma-separated; without it, JSON arrays are read from stdin.
+    /// Joint values in rad, comma-separated, within the joint limits; without it, JSON
+    /// arrays are read from stdin.
     #[arg(long, value_name = "Q1,...,QN", value_parser = parse_numbers, allow_hyphen_values = true)]
     q: Option<Numbers>,
 }
@@ -104,8 +107,10 @@ struct BodyArgs {
 struct IkArgs {
     #[command(flatten)]
     robot: RobotArgs,
-    /// Target pose as JSON {"position":[x,y,z],"rotation":[[..],[..],[..]]}; without it,
-    /// one pose per line is read from stdin.
+    /// Target TCP pose as JSON {"position":[x,y,z],"rotation":[[..],[..],[..]]} or
+    /// {"position":[x,y,z],"rpy":[roll,pitch,yaw]}; a matrix within 1e-3 of orthonormal
+    /// is replaced by the nearest rotation. Without it, one pose per line is read from
+    /// stdin.
     #[arg(long, value_name = "JSON")]
     pose: Option<String>,
 }
@@ -320,10 +325,7 @@ impl Robot {
                 6 => ([t[0], t[1], t[2]], [t[3], t[4], t[5]]),
                 n => bail!("--tool: expected 3 or 6 numbers, got {n}"),
             };
-            model = model.with_tool(Frame::from_parts(
-                Translation3::new(xyz[0], xyz[1], xyz[2]),
-                Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]),
-            ));
+            model = model.with_tool(kin::from_xyz_rpy(xyz, rpy));
         }
         let decoupled = DecoupledModel::new(&model);
         Ok(Self { model, decoupled })
@@ -339,7 +341,7 @@ impl Robot {
     }
 
     fn check_q(&self, q: &[f64], source: &str) -> Result<()> {
-        kin::check_q(&self.model, q)
+        kin::check_q_limits(&self.model, q)
             .with_context(|| format!("{source}: joint values for {}", self.model.name()))
     }
 }
@@ -432,7 +434,7 @@ fn fk(robot: &Robot, ws: &mut Workspace, q: &[f64], json: bool, out: &mut dyn Wr
         let rpy = kin::roll_pitch_yaw(&ws.tcp().rotation);
         writeln!(out, "q          {} rad", fmt_vec(q))?;
         writeln!(out, "tcp        {} m", fmt_vec(&tcp.position))?;
-        for (i, row) in tcp.rotation.iter().enumerate() {
+        for (i, row) in tcp.rotation.iter().flatten().enumerate() {
             let label = if i == 0 { "rotation" } else { "" };
             writeln!(out, "{label:10} {}", fmt_vec(row))?;
         }
@@ -592,8 +594,8 @@ fn ik(args: &IkArgs, out: &mut dyn Write) -> Result<ExitCode> {
     let d = robot.decoupled("the closed-form IK")?;
     let mut sols = IkSolutions::new();
     let mut all_solved = true;
-    let mut solve = |pose: PoseJson, out: &mut dyn Write| -> Result<()> {
-        let result = d.inverse_kinematics(&robot.model, &pose.to_frame(), &mut sols);
+    let mut solve = |(pose, target): (PoseJson, Frame), out: &mut dyn Write| -> Result<()> {
+        let result = d.inverse_kinematics(&robot.model, &target, &mut sols);
         let error = result.err().map(|e| e.to_string());
         all_solved &= error.is_none();
         if args.robot.json {
@@ -623,13 +625,12 @@ fn ik(args: &IkArgs, out: &mut dyn Write) -> Result<ExitCode> {
         }
         Ok(())
     };
-    let parse = |text: &str, source: &str| -> Result<PoseJson> {
-        let p: PoseJson = serde_json::from_str(text).with_context(|| {
-            format!(
-                "{source}: expected {{\"position\":[x,y,z],\"rotation\":[[r11,r12,r13],[..],[..]]}}"
-            )
-        })?;
-        Ok(p)
+    // A pose that is not one is bad input (exit 2), not a pose without a solution (exit 1).
+    let parse = |text: &str, source: &str| -> Result<(PoseJson, Frame)> {
+        let p: PoseJson = serde_json::from_str(text)
+            .with_context(|| format!("{source}: expected {POSE_FORMAT}"))?;
+        let frame = p.to_frame().with_context(|| source.to_owned())?;
+        Ok((p, frame))
     };
     match &args.pose {
         Some(text) => solve(parse(text, "--pose")?, out)?,

@@ -52,4 +52,4 @@ pub use config::{
     worst_case_stop_time_s, BackendKind, DriverConfig, DriverConfigError, UrConfig,
     MAX_UR_COMMAND_TIMEOUT_MS,
 };
-pub use task::{Task, TaskBuildError, TaskConfig, TaskPoint, WaypointConfig};
+pub use task::{Task, TaskBuildError, TaskConfig, TaskPoint, ToolConfig, WaypointConfig};

@@ -16,8 +16,9 @@
 //! room to catch up a lag at full speed, so at 100 % task speed the arm would fall behind
 //! the timeline and the repulsion could act only by braking. The margin keeps that room.
 
-use dapf_kinematics::{DecoupleError, DecoupledModel, Frame, IkError, IkSolutions, Model};
-use nalgebra::{Rotation3, Translation3, Vector3};
+use dapf_kinematics::{
+    from_xyz_rpy, DecoupleError, DecoupledModel, Frame, IkError, IkSolutions, Model,
+};
 use rsruckig::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -55,14 +56,32 @@ pub struct TaskConfig {
     pub reference_margin: f64,
     /// Default dwell at each waypoint (and at `home`), s.
     pub dwell_s: f64,
-    /// Tool length along the flange z axis, m (the TCP the waypoints place).
+    /// Tool length along the flange z axis, m: shorthand for `tool = { xyz = [0, 0, ℓ] }`
+    /// (the TCP the waypoints place). Only one of the two may be set.
     pub tcp_offset_m: f64,
+    /// The tool: the TCP's transform from the flange (`tool = { xyz = [..], rpy = [..] }`),
+    /// the TCP the waypoints place, the APF repels and the scenario metrics measure.
+    /// Default none: the TCP is at the flange (or `tcp_offset_m` along its z axis).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tool: Option<ToolConfig>,
     /// Tracking-error norm, rad, beyond which the driver re-joins the path with a
     /// jerk-limited segment at no more than the planned speed instead of letting the PID
     /// close the gap (issue 18; see `DriverCore`), in `(0, 1]`.
     pub replan_error_rad: f64,
     /// The waypoints, visited in order after `home`.
     pub waypoints: Vec<WaypointConfig>,
+}
+
+/// `task.tool`: the TCP's fixed transform from the flange, in the flange frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ToolConfig {
+    /// The TCP's offset from the flange, m, each within [-1, 1].
+    pub xyz: [f64; 3],
+    /// The TCP's turn from the flange, roll-pitch-yaw (ZYX: R = Rz(yaw)·Ry(pitch)·Rx(roll)),
+    /// rad; default none.
+    #[serde(default)]
+    pub rpy: [f64; 3],
 }
 
 fn down(name: &str, x: f64, y: f64, z: f64, dwell_s: Option<f64>) -> WaypointConfig {
@@ -109,6 +128,7 @@ impl Default for TaskConfig {
             reference_margin: 0.2,
             dwell_s: 0.1,
             tcp_offset_m: 0.0,
+            tool: None,
             replan_error_rad: 0.05,
             waypoints,
         }
@@ -119,6 +139,12 @@ impl Default for TaskConfig {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum TaskBuildError {
+    /// `task.tcp_offset_m` and `task.tool` are both set.
+    #[error(
+        "task.tcp_offset_m = {0} and task.tool are both set: tcp_offset_m is shorthand for \
+         tool = {{ xyz = [0, 0, {0}] }}; write the whole tool in task.tool and drop tcp_offset_m"
+    )]
+    ToolTwice(f64),
     /// A scalar key is out of range.
     #[error("task.{key} = {value}: {allowed}")]
     OutOfRange {
@@ -216,6 +242,23 @@ impl TaskConfig {
         self.speed_scale.min(1.0 - self.reference_margin)
     }
 
+    /// The TCP's transform from the flange: `tool`, else `tcp_offset_m` along the flange's
+    /// z axis.
+    #[must_use]
+    pub fn tool_frame(&self) -> Frame {
+        match &self.tool {
+            Some(t) => from_xyz_rpy(t.xyz, t.rpy),
+            None => from_xyz_rpy([0.0, 0.0, self.tcp_offset_m], [0.0; 3]),
+        }
+    }
+
+    /// `model` with this task's tool after its own ([`TaskConfig::tool_frame`]): the model
+    /// whose TCP the waypoints place, the APF's TCP control point and the metrics use.
+    #[must_use]
+    pub fn tooled(&self, model: &Model) -> Model {
+        model.clone().with_tool(model.tool() * self.tool_frame())
+    }
+
     /// Checks every key (IK and limits are checked by [`Task::new`]).
     pub fn validate(&self) -> Result<(), TaskBuildError> {
         let out = |key: String, value: f64, allowed: &'static str| TaskBuildError::OutOfRange {
@@ -250,6 +293,21 @@ impl TaskConfig {
                 self.tcp_offset_m,
                 "must lie in [-1, 1]",
             ));
+        }
+        if let Some(tool) = &self.tool {
+            if self.tcp_offset_m != 0.0 {
+                return Err(TaskBuildError::ToolTwice(self.tcp_offset_m));
+            }
+            for (k, &v) in tool.xyz.iter().enumerate() {
+                if !(v.is_finite() && v.abs() <= 1.0) {
+                    return Err(out(format!("tool.xyz[{k}]"), v, "must lie in [-1, 1]"));
+                }
+            }
+            for (k, &v) in tool.rpy.iter().enumerate() {
+                if !v.is_finite() {
+                    return Err(out(format!("tool.rpy[{k}]"), v, "must be finite"));
+                }
+            }
         }
         let r = self.replan_error_rad;
         if !(r.is_finite() && r > 0.0 && r <= 1.0) {
@@ -354,7 +412,8 @@ fn distance(a: &[f64; N], b: &[f64; N]) -> f64 {
 }
 
 impl Task {
-    /// Builds the trajectory (see the module docs); allocates, once.
+    /// Builds the trajectory (see the module docs) on the robot's `model`, with the task's
+    /// tool added here ([`TaskConfig::tooled`]); allocates, once.
     pub fn new(
         model: &Model,
         cfg: &TaskConfig,
@@ -362,11 +421,7 @@ impl Task {
     ) -> Result<Task, TaskBuildError> {
         cfg.validate()?;
         limits.validate()?;
-        let tool = Frame::from_parts(
-            Translation3::new(0.0, 0.0, cfg.tcp_offset_m),
-            Rotation3::identity(),
-        );
-        let tooled = model.clone().with_tool(model.tool() * tool);
+        let tooled = cfg.tooled(model);
         let dec = DecoupledModel::new(&tooled)?;
         let mut joint_limits = [(0.0, 0.0); N];
         for (j, joint) in tooled.joints().iter().enumerate() {
@@ -388,10 +443,7 @@ impl Task {
         let mut dwells = vec![cfg.dwell_s];
         let mut sols = IkSolutions::new();
         for (index, w) in cfg.waypoints.iter().enumerate() {
-            let pose = Frame::from_parts(
-                Translation3::from(Vector3::from(w.position)),
-                Rotation3::from_euler_angles(w.rpy[0], w.rpy[1], w.rpy[2]),
-            );
+            let pose = from_xyz_rpy(w.position, w.rpy);
             let no_ik = |source| TaskBuildError::NoIk {
                 index,
                 name: w.name.clone(),

@@ -241,6 +241,89 @@ fn tcp_offset_moves_the_flange_up() {
 }
 
 #[test]
+fn a_tool_transform_places_its_tcp_on_every_waypoint() {
+    // Issue 16: a gripper off the flange axis and tilted 30° about y.
+    let model = ur10e();
+    let text = "tool = { xyz = [0.05, 0.0, 0.15], rpy = [0.0, 0.5235987755982988, 0.0] }";
+    let cfg: TaskConfig = toml::from_str(text).unwrap();
+    let tool = dapf_kinematics::from_xyz_rpy([0.05, 0.0, 0.15], [0.0, 30f64.to_radians(), 0.0]);
+    assert_eq!(cfg.tool_frame(), tool);
+    let task = Task::new(&model, &cfg, &DriverConfig::default()).unwrap();
+    let tooled = cfg.tooled(&model);
+    let (mut ws, mut flange) = (Workspace::new(&tooled), Workspace::new(&model));
+    for (w, q) in cfg.waypoints.iter().zip(&task.joint_waypoints()[1..]) {
+        forward_kinematics(&tooled, &mut ws, q).unwrap();
+        let want = dapf_kinematics::from_xyz_rpy(w.position, w.rpy);
+        let dp = (ws.tcp().translation.vector - want.translation.vector).norm();
+        let dr = (ws.tcp().rotation.matrix() - want.rotation.matrix())
+            .abs()
+            .max();
+        assert!(dp < 1e-6 && dr < 1e-6, "{}: {dp} {dr}", w.name);
+        // The flange is elsewhere: the tool is what the waypoint places.
+        forward_kinematics(&model, &mut flange, q).unwrap();
+        assert!(
+            (flange.tcp() * tool)
+                .translation
+                .vector
+                .metric_distance(&want.translation.vector)
+                < 1e-6
+        );
+        assert!(
+            flange
+                .tcp()
+                .translation
+                .vector
+                .metric_distance(&want.translation.vector)
+                > 0.15
+        );
+    }
+    // tcp_offset_m is z-only shorthand for the same thing.
+    let short = TaskConfig {
+        tcp_offset_m: 0.1,
+        ..TaskConfig::default()
+    };
+    let long = TaskConfig {
+        tool: Some(dapf_driver::ToolConfig {
+            xyz: [0.0, 0.0, 0.1],
+            rpy: [0.0; 3],
+        }),
+        ..TaskConfig::default()
+    };
+    assert_eq!(short.tool_frame(), long.tool_frame());
+}
+
+#[test]
+fn a_tool_and_tcp_offset_m_together_or_out_of_range_are_refused() {
+    let both = TaskConfig {
+        tcp_offset_m: 0.1,
+        tool: Some(dapf_driver::ToolConfig {
+            xyz: [0.0, 0.0, 0.2],
+            rpy: [0.0; 3],
+        }),
+        ..TaskConfig::default()
+    };
+    assert_eq!(
+        both.validate().unwrap_err().to_string(),
+        "task.tcp_offset_m = 0.1 and task.tool are both set: tcp_offset_m is shorthand for \
+         tool = { xyz = [0, 0, 0.1] }; write the whole tool in task.tool and drop tcp_offset_m"
+    );
+    let far = TaskConfig {
+        tool: Some(dapf_driver::ToolConfig {
+            xyz: [0.0, 1.5, 0.0],
+            rpy: [0.0; 3],
+        }),
+        ..TaskConfig::default()
+    };
+    assert_eq!(
+        far.validate().unwrap_err().to_string(),
+        "task.tool.xyz[1] = 1.5: must lie in [-1, 1]"
+    );
+    let bad: Result<TaskConfig, _> =
+        toml::from_str("tool = { xyz = [0, 0, 0.1], rpx = [0, 0, 0] }");
+    assert!(bad.unwrap_err().to_string().contains("rpx"));
+}
+
+#[test]
 fn task_section_parses_from_toml() {
     let text = r#"
         home = [1.5708, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]

@@ -61,6 +61,17 @@ pub use study::{singularity_study, DetStats, SetStudy, StudyConfig, StudyError, 
 /// A rigid transform (rotation matrix + translation), base frame unless said otherwise.
 pub type Frame = nalgebra::IsometryMatrix3<f64>;
 
+/// The frame at `xyz`, m, turned by roll, pitch, yaw `rpy`, rad (ZYX Euler angles:
+/// R = Rz(yaw)·Ry(pitch)·Rx(roll), the inverse of [`roll_pitch_yaw`]): how tools and
+/// waypoints are written.
+#[must_use]
+pub fn from_xyz_rpy(xyz: [f64; 3], rpy: [f64; 3]) -> Frame {
+    Frame::from_parts(
+        nalgebra::Translation3::from(nalgebra::Vector3::from(xyz)),
+        nalgebra::Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    )
+}
+
 /// Roll, pitch, yaw (ZYX Euler angles: R = Rz(yaw)·Ry(pitch)·Rx(roll)) of a rotation
 /// (eq. 4.7a–c).
 #[must_use]

@@ -14,7 +14,7 @@
 //! taken in, of the first camera (frames/s, and obstacle frames never taken in because a
 //! newer one came first); every cycle has its period as deadline, frame or not.
 
-use crate::{apply_live_section, config_err, robot, ProcessError};
+use crate::{apply_live_section, config_err, tooled_robot, ProcessError};
 use dapf_apf::ApfSection;
 use dapf_ipc_types::{services, warnings, ApfCommand, ApfState, JointState};
 use dapf_pipeline::{period_ns, ApfCycle, NamedCamera};
@@ -97,7 +97,7 @@ impl ApfProcess {
     }
 
     /// The shell of `runtime`'s configuration (`[apf]`, `[camera]` / `[cameras.*]` for the
-    /// cameras and their frame sizes, `[robot]`), its ports open.
+    /// cameras and their frame sizes, `[robot]` and `[task]`'s tool), its ports open.
     ///
     /// # Errors
     /// [`ProcessError`] naming the section or port that failed.
@@ -109,7 +109,7 @@ impl ApfProcess {
             .iter()
             .map(|c| (c.config.width, c.config.height))
             .collect();
-        let (model, body) = robot(runtime)?;
+        let (model, body) = tooled_robot(runtime)?;
         Ok(Self {
             cycle: ApfCycle::new(params, model, &body, &sizes).map_err(config_err("apf"))?,
             obstacles: cameras

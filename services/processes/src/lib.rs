@@ -86,9 +86,30 @@ fn config_file() -> Option<std::path::PathBuf> {
 /// # Errors
 /// [`ProcessError::Init`] for the section, [`ProcessError::Robot`] for the model or body.
 pub fn robot(runtime: &Runtime) -> Result<(Model, BodyModel), ProcessError> {
+    robot_with(runtime, None)
+}
+
+/// As [`robot`], the model carrying `[task]`'s tool ([`dapf_driver::TaskConfig::tooled`]):
+/// the TCP the APF's TCP control point and TCP Jacobian use.
+///
+/// # Errors
+/// As [`robot`]; [`ProcessError::Init`] for the `[task]` section.
+pub fn tooled_robot(runtime: &Runtime) -> Result<(Model, BodyModel), ProcessError> {
+    let task: dapf_driver::TaskConfig = runtime.section("task")?;
+    task.validate().map_err(config_err("task"))?;
+    robot_with(runtime, Some(&task))
+}
+
+fn robot_with(
+    runtime: &Runtime,
+    task: Option<&dapf_driver::TaskConfig>,
+) -> Result<(Model, BodyModel), ProcessError> {
     let section: RobotSection = runtime.section("robot")?;
     let file = config_file();
-    let model = load_model(&section, file.as_deref().map(Path::new))?;
+    let mut model = load_model(&section, file.as_deref().map(Path::new))?;
+    if let Some(task) = task {
+        model = task.tooled(&model);
+    }
     let body = load_body(&section, &model, file.as_deref().map(Path::new))?;
     Ok((model, body))
 }

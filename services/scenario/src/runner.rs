@@ -194,13 +194,16 @@ impl Runner {
         if !(spec.duration_s > 0.0 && spec.duration_s <= 86_400.0) {
             return Err(RunnerBuildError::Duration(spec.duration_s));
         }
-        let model =
+        let robot =
             load_model(&s.robot, None).map_err(|e| RunnerBuildError::Robot(e.to_string()))?;
+        // The task's tool on the robot: the TCP the APF repels and the metrics measure (the
+        // driver's task adds the tool itself).
+        let model = s.task.tooled(&robot);
         let truth_body = robot_body(&model, s)?;
         let body = truth_body.body().clone();
         let backend =
             SimBackend::new(&s.driver.sim, s.task.home).map_err(|e| stage_err("driver.sim")(&e))?;
-        let driver = DriverCycle::new(s.driver.clone(), &s.task, &model, backend)
+        let driver = DriverCycle::new(s.driver.clone(), &s.task, &robot, backend)
             .map_err(|e| stage_err("driver")(&e))?;
         let cameras = s.camera_views();
         let sizes: Vec<(u32, u32)> = cameras.iter().map(|c| (c.width, c.height)).collect();

@@ -182,15 +182,6 @@ fn at(t_s: f64, position: Vector3<f64>) -> Waypoint {
     }
 }
 
-/// The model with the task's tool offset (the TCP the waypoints place).
-fn tooled(model: &Model, stages: &StageConfigs) -> Model {
-    let tool = Frame::from_parts(
-        Translation3::new(0.0, 0.0, stages.task.tcp_offset_m),
-        Rotation3::identity(),
-    );
-    model.clone().with_tool(model.tool() * tool)
-}
-
 /// TCP pose of `q` on `model`.
 fn tcp(model: &Model, q: &[f64; 6]) -> Frame {
     let mut ws = dapf_kinematics::Workspace::new(model);
@@ -253,7 +244,7 @@ impl Scenarios {
     pub fn scene(&self, name: &str, run: &RunSection) -> Result<RunSpec, ScenarioBuildError> {
         let mut s = self.base.clone();
         if run.hold {
-            let pose = tcp(&tooled(&self.model, &s), &s.task.home);
+            let pose = tcp(&s.task.tooled(&self.model), &s.task.home);
             Self::hold(&mut s, &pose, 2.0 * run.duration_s);
         }
         self.task(name, &s)?;
@@ -437,7 +428,7 @@ impl Scenarios {
     ) -> Result<RunSpec, ScenarioBuildError> {
         const DURATION_S: f64 = 14.0;
         s.task.home = q;
-        let pose = tcp(&tooled(&self.model, &s), &q);
+        let pose = tcp(&s.task.tooled(&self.model), &q);
         Self::hold(&mut s, &pose, 2.0 * DURATION_S);
         let path = Self::push_path(target, dir);
         s.camera.operator = sphere(&self.base.camera.operator, HOLD_RADIUS_M, path, 1.0);
@@ -457,7 +448,7 @@ impl Scenarios {
         let decoupled =
             dapf_kinematics::DecoupledModel::new(&self.model).map_err(|e| fail(e.to_string()))?;
         let mut ws = dapf_kinematics::Workspace::new(&self.model);
-        let home = tcp(&tooled(&self.model, &self.base), &self.base.task.home);
+        let home = tcp(&self.base.task.tooled(&self.model), &self.base.task.home);
         let p = home.translation.vector;
         let radial = Vector3::new(p.x, p.y, 0.0).normalize();
         let mut best: Option<(f64, [f64; 6])> = None;
@@ -491,7 +482,7 @@ impl Scenarios {
 
     fn holding(&self) -> Result<Vec<RunSpec>, ScenarioBuildError> {
         let home = self.base.task.home;
-        let tooled = tooled(&self.model, &self.base);
+        let tooled = self.base.task.tooled(&self.model);
         let p = tcp(&tooled, &home).translation.vector;
         let rules = Self::hold_rules(&self.base, 0.08);
         let any = Vector3::new(-1.0, 0.0, 0.0);
@@ -628,7 +619,7 @@ impl Scenarios {
         let index = |n: &str| names.iter().position(|w| w == n).unwrap_or(0);
         let q_approach = task.joint_waypoints()[index("approach_place")];
         let q_place = task.joint_waypoints()[index("place")];
-        let tooled = tooled(&self.model, &base);
+        let tooled = base.task.tooled(&self.model);
         let mut runs = Vec::new();
         for variant in ["none", "static", "operator"] {
             let name = format!("{scenario}/{variant}");
@@ -691,7 +682,7 @@ impl Scenarios {
             operator = OperatorConfig::default();
         }
         let (_, mut body) = self.sight(name, s)?;
-        let p = tcp(&tooled(&self.model, s), q_place).translation.vector;
+        let p = tcp(&s.task.tooled(&self.model), q_place).translation.vector;
         let radial = Vector3::new(p.x, p.y, 0.0).normalize();
         // Perpendicular to the arm, on the camera's left (base −x) side.
         let mut side = Vector3::z().cross(&radial);
@@ -777,7 +768,7 @@ impl Scenarios {
             s.apf.pivoting = pivoting;
             let name = format!("tracking-repulsion/{variant}");
             let task = self.task(&name, &s)?;
-            let tooled = tooled(&self.model, &s);
+            let tooled = s.task.tooled(&self.model);
             let loop_s = task.loop_duration_s();
             let mut path = Vec::new();
             // The second sphere comes from above: from the side it would sweep through
@@ -842,7 +833,7 @@ impl Scenarios {
         let mut rng = ChaCha8Rng::seed_from_u64(self.options.seed);
         let n = self.base.scenario.random_runs;
         let duration = self.base.scenario.random_duration_s;
-        let tooled = tooled(&self.model, &self.base);
+        let tooled = self.base.task.tooled(&self.model);
         let home = tcp(&tooled, &self.base.task.home);
         let (_, mut body) = self.sight("random", &self.base)?;
         let mut runs = Vec::with_capacity(n as usize);

@@ -221,3 +221,53 @@ fn random_spheres_come_at_their_speed_and_stop_short_of_the_unmoved_arm() {
         .fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)));
     assert!(lo < 0.3 && hi > 0.8, "{lo}..{hi}");
 }
+
+#[test]
+fn pickplace_runs_with_an_offset_tilted_tool_and_measures_its_tcp() {
+    // Issue 16: a gripper 0.05 m off the flange axis, 0.15 m out, turned 30° about y.
+    let mut base = base();
+    base.task.tool = Some(dapf_driver::ToolConfig {
+        xyz: [0.05, 0.0, 0.15],
+        rpy: [0.0, 30f64.to_radians(), 0.0],
+    });
+    let o = Options {
+        cycles: 1,
+        ..options(ControllerKind::Dapf, 1)
+    };
+    let spec = Scenarios::new(&base, o)
+        .unwrap()
+        .runs("pickplace")
+        .unwrap()
+        .remove(0);
+    assert_eq!(spec.name, "pickplace/none");
+    let trace = Runner::new(&spec).unwrap().run(|_| {}).unwrap();
+    let m = Metrics::from_trace(&trace, &spec.stages.scenario.thresholds);
+    assert_eq!(m.loops_completed, 1, "{m:?}");
+    assert_eq!(m.joint_limit_violations, 0);
+    assert!(m.final_tcp_error_m < 0.01, "{}", m.final_tcp_error_m);
+    // The trace's TCP is the tool's: it reaches every waypoint, where the flange stays
+    // about 0.16 m away.
+    let model = dapf_pipeline::load_model(&base.robot, None).unwrap();
+    let mut ws = dapf_kinematics::Workspace::new(&model);
+    for (i, w) in spec.stages.task.waypoints.iter().enumerate() {
+        let target = nalgebra::Vector3::from(w.position);
+        let nearest = trace
+            .samples
+            .iter()
+            .filter(|s| s.waypoint == i + 1)
+            .min_by(|a, b| {
+                let d = |s: &&dapf_report::Sample| (nalgebra::Vector3::from(s.tcp) - target).norm();
+                d(a).total_cmp(&d(b))
+            })
+            .unwrap();
+        let tcp_gap = (nalgebra::Vector3::from(nearest.tcp) - target).norm();
+        assert!(
+            tcp_gap < 2e-3,
+            "{}: the TCP came within {tcp_gap} m",
+            w.name
+        );
+        dapf_kinematics::forward_kinematics(&model, &mut ws, &nearest.q).unwrap();
+        let flange_gap = (ws.tcp().translation.vector - target).norm();
+        assert!(flange_gap > 0.15, "{}: flange {flange_gap} m", w.name);
+    }
+}

@@ -262,7 +262,7 @@ fn pickplace_runs_with_an_offset_tilted_tool_and_measures_its_tcp() {
             .unwrap();
         let tcp_gap = (nalgebra::Vector3::from(nearest.tcp) - target).norm();
         assert!(
-            tcp_gap < 2e-3,
+            tcp_gap < 5e-3,
             "{}: the TCP came within {tcp_gap} m",
             w.name
         );

@@ -225,7 +225,7 @@ fn the_pick_and_place_loop_runs_with_an_offset_tilted_gripper() {
     // The TCP (the gripper's) followed its reference.
     assert!(m["final_tcp_error_m"].as_f64().unwrap() < 0.01, "{text}");
     assert!(
-        m["tcp_max_displacement_m"].as_f64().unwrap() < 0.05,
+        m["tcp_max_displacement_m"].as_f64().unwrap() < 0.02,
         "{text}"
     );
 }

@@ -406,7 +406,7 @@ fn an_offset_tool_keeps_the_decoupled_model_and_its_ik() {
     // belongs to the flange, so B, |BE| and β do not change, and the IK solves through it.
     let tool = Frame::from_parts(
         nalgebra::Translation3::new(0.1, -0.04, 0.2),
-        nalgebra::Rotation3::from_euler_angles(0.3, 0.5236, -1.1),
+        nalgebra::Rotation3::from_euler_angles(0.3, std::f64::consts::FRAC_PI_6, -1.1),
     );
     let mut rng = rng();
     for name in ["ur10e", "supsi"] {
@@ -449,8 +449,9 @@ fn check_q_limits_names_the_joint_and_hints_at_degrees() {
         Ok(())
     );
     // 2π printed with 5 decimals passes; a hair beyond the tolerance does not.
+    let printed = (tau * 1e5).round() / 1e5;
     assert_eq!(
-        check_q_limits(&model, &[6.28319, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        check_q_limits(&model, &[printed, 0.0, 0.0, 0.0, 0.0, 0.0]),
         Ok(())
     );
     let e = check_q_limits(&model, &[0.0, tau + 2e-4, 0.0, 0.0, 0.0, 0.0]).unwrap_err();

@@ -64,19 +64,19 @@ const CASES: &[Case] = &[
         "config check {tmp}/unknown.toml",
         "",
         2,
-        "unknown.toml:150:1: apf.bogus: unknown key (allowed: controller, rate_hz,",
+        "unknown.toml:{next}:1: apf.bogus: unknown key (allowed: controller, rate_hz,",
     ),
     case(
         "config check -c {tmp}/unknown.toml",
         "",
         2,
-        "unknown.toml:150:1: apf.bogus: unknown key",
+        "unknown.toml:{next}:1: apf.bogus: unknown key",
     ),
     case(
         "config check {tmp}/type.toml",
         "",
         2,
-        "type.toml:149:1: apf.rho_m: invalid type: string \"far\" (allowed: f64)",
+        "type.toml:{rho}:1: apf.rho_m: invalid type: string \"far\" (allowed: f64)",
     ),
     case(
         "config check {tmp}/supervisor-type.toml",
@@ -88,7 +88,7 @@ const CASES: &[Case] = &[
         "config check {tmp}/duplicate.toml",
         "",
         2,
-        "duplicate.toml:150:1: apf.rho_m: duplicate key",
+        "duplicate.toml:{next}:1: apf.rho_m: duplicate key",
     ),
     case(
         "config check {tmp}/cycle.toml",
@@ -112,7 +112,7 @@ const CASES: &[Case] = &[
         "config check {tmp}/range.toml",
         "",
         2,
-        "range.toml:149:1: apf.rho_m = -1: must be finite and > 0",
+        "range.toml:{rho}:1: apf.rho_m = -1: must be finite and > 0",
     ),
     case(
         "config check {tmp}/missing.toml",
@@ -273,7 +273,7 @@ const CASES: &[Case] = &[
         "apf eval -c {tmp}/unknown.toml",
         "",
         2,
-        "unknown.toml:150:1: apf.bogus: unknown key",
+        "unknown.toml:{next}:1: apf.bogus: unknown key",
     ),
     case(
         "apf eval -c {tmp}/missing.toml",
@@ -343,8 +343,9 @@ fn links(names: &[&str]) -> String {
         .collect()
 }
 
-/// The files the rows use, in `tmp`.
-fn write_files(tmp: &Path) {
+/// Writes the files the rows use into `tmp`; returns the line of `config/default.toml`
+/// that the broken configurations break (`{rho}` in the phrases; `{next}` is the one after it).
+fn write_files(tmp: &Path) -> usize {
     let write = |name: &str, text: &str| std::fs::write(tmp.join(name), text).expect(name);
     write(
         "prismatic.urdf",
@@ -381,7 +382,11 @@ fn write_files(tmp: &Path) {
     );
     let base = std::fs::read_to_string(root().join("config/default.toml")).expect("default");
     let rho = "rho_m = 0.4  ";
-    assert!(base.lines().nth(148).is_some_and(|l| l.starts_with(rho)));
+    let line = base
+        .lines()
+        .position(|l| l.starts_with(rho))
+        .expect("config/default.toml sets apf.rho_m = 0.4")
+        + 1;
     write(
         "unknown.toml",
         &base.replacen(rho, "rho_m = 0.4\nbogus = 1\n", 1),
@@ -437,6 +442,7 @@ fn write_files(tmp: &Path) {
         "apf: bad start-up: no such camera\n",
     )
     .expect("apf.out");
+    line
 }
 
 /// A Debug dump of a Rust value in what a user reads.
@@ -463,7 +469,7 @@ fn every_message_names_its_cause() {
     let tmp = std::env::temp_dir().join(format!("dapf-cli-table-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(&tmp).expect("tmp");
-    write_files(&tmp);
+    let line = write_files(&tmp);
     let scene =
         std::fs::read_to_string(root().join("examples/scenes/no_obstacle.jsonl")).expect("scene");
     // The first scene, with its depth from an 8-bit PNG.
@@ -504,8 +510,12 @@ fn every_message_names_its_cause() {
                 case.code
             ));
         }
-        if !text.contains(case.phrase) {
-            wrong.push(format!("no {:?}", case.phrase));
+        let phrase = case
+            .phrase
+            .replace("{rho}", &line.to_string())
+            .replace("{next}", &(line + 1).to_string());
+        if !text.contains(&phrase) {
+            wrong.push(format!("no {phrase:?}"));
         }
         if !case.absent.is_empty() && text.contains(case.absent) {
             wrong.push(format!("{:?} printed", case.absent));

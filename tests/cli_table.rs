@@ -198,6 +198,19 @@ const CASES: &[Case] = &[
         "--min-overlap = -0.5 must be within [0, 1]",
     ),
     case("record --seconds -1", "", 2, "--seconds = -1: must be > 0"),
+    case("kin singularity-study --s0 -1", "", 2, "--s0 = -1: must be a number > 0"),
+    case(
+        "kin singularity-study --samples -5",
+        "",
+        2,
+        "must be a whole number in [1, 100000000]",
+    ),
+    case(
+        "kin singularity-study --seed -1",
+        "",
+        2,
+        "must be a whole number in [0, 18446744073709551615]",
+    ),
     // Item 8: from another directory, the default instance or a hint to pass -c.
     case(
         "@elsewhere status",
@@ -214,6 +227,15 @@ const CASES: &[Case] = &[
     // Item 9: stdin without a single object is an error, not a silent success.
     case("apf eval", "", 2, "stdin held no scene"),
     case("apf eval --json", "\n  \n", 2, "stdin held no scene"),
+    case("kin fk", "", 2, "stdin held no joint vector"),
+    case("kin jacobian --json", "\n", 2, "(or pass --q Q1,...,QN)"),
+    case("kin ik", "", 2, "stdin held no pose"),
+    case(
+        "kin fk",
+        "[0, -1.57, 1.57, 0, 0]\n",
+        2,
+        "stdin line 1",
+    ),
     case(
         "apf eval",
         "{\"q\": [0, 0, 0, 0, 0, 0]}\n",
@@ -282,6 +304,12 @@ const CASES: &[Case] = &[
         "missing.toml: cannot read",
     ),
     case("scenario --help", "", 0, "--json"),
+    case(
+        "kin ik --pose {\"position\":[0.5,0,0.5],\"rpy\":[0,0,0],\"frame\":\"tool\"}",
+        "",
+        2,
+        "unknown field `frame`",
+    ),
     // Item 13: the controller by its configuration name.
     case(
         "apf eval -c {root}/config/default.toml",

@@ -5,7 +5,7 @@
 //! line; `ik` takes `--pose` or one pose object per line. With `--json` every input line
 //! gives one JSON object on standard output.
 
-use std::io::{BufRead, Write};
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -14,6 +14,8 @@ use clap::{Args, Subcommand, ValueEnum};
 use dapf_kinematics as kin;
 use kin::{DecoupledModel, Frame, IkSolutions, Model, Workspace};
 
+use crate::exit::{fail, BAD_INPUT};
+use crate::input::each_stdin_line;
 use crate::pose::{PoseJson, POSE_FORMAT};
 use nalgebra::{Matrix6, Vector3};
 use serde::Serialize;
@@ -120,13 +122,15 @@ struct StudyArgs {
     #[command(flatten)]
     robot: RobotArgs,
     /// Configurations sampled on each singular set.
-    #[arg(long, default_value_t = 10_000)]
-    samples: usize,
-    /// Threshold: |det J| <= s0 counts as singular (the thesis's Ψ, eq. 2.7).
-    #[arg(long, default_value_t = 1e-4)]
+    #[arg(long, default_value_t = 10_000, allow_negative_numbers = true,
+          value_parser = crate::input::whole(1, 100_000_000))]
+    samples: u64,
+    /// Threshold: |det J| <= s0 counts as singular (the thesis's Ψ, eq. 2.7); > 0.
+    #[arg(long, default_value_t = 1e-4, allow_negative_numbers = true)]
     s0: f64,
     /// Seed of the sampler.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true,
+          value_parser = crate::input::whole(0, u64::MAX))]
     seed: u64,
 }
 
@@ -383,19 +387,12 @@ fn per_config(
             robot.check_q(q, "--q")?;
             step(&robot, &mut ws, q, json, out)?;
         }
-        None => {
-            for (n, line) in std::io::stdin().lock().lines().enumerate() {
-                let line = line.context("reading stdin")?;
-                if line.trim().is_empty() {
-                    continue;
-                }
-                let source = format!("stdin line {}", n + 1);
-                let q: Vec<f64> = serde_json::from_str(&line)
-                    .with_context(|| format!("{source}: expected a JSON array of joint values"))?;
-                robot.check_q(&q, &source)?;
-                step(&robot, &mut ws, &q, json, out)?;
-            }
-        }
+        None => each_stdin_line("joint vector", Some("--q Q1,...,QN"), |source, line| {
+            let q: Vec<f64> = serde_json::from_str(line)
+                .with_context(|| format!("{source}: expected a JSON array of joint values"))?;
+            robot.check_q(&q, source)?;
+            step(&robot, &mut ws, &q, json, out)
+        })?,
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -634,15 +631,9 @@ fn ik(args: &IkArgs, out: &mut dyn Write) -> Result<ExitCode> {
     };
     match &args.pose {
         Some(text) => solve(parse(text, "--pose")?, out)?,
-        None => {
-            for (n, line) in std::io::stdin().lock().lines().enumerate() {
-                let line = line.context("reading stdin")?;
-                if line.trim().is_empty() {
-                    continue;
-                }
-                solve(parse(&line, &format!("stdin line {}", n + 1))?, out)?;
-            }
-        }
+        None => each_stdin_line("pose", Some("--pose JSON"), |source, line| {
+            solve(parse(line, source)?, out)
+        })?,
     }
     Ok(if all_solved {
         ExitCode::SUCCESS
@@ -652,10 +643,16 @@ fn ik(args: &IkArgs, out: &mut dyn Write) -> Result<ExitCode> {
 }
 
 fn study(args: &StudyArgs, out: &mut dyn Write) -> Result<ExitCode> {
+    if !(args.s0.is_finite() && args.s0 > 0.0) {
+        return Err(fail(
+            BAD_INPUT,
+            format!("--s0 = {}: must be a number > 0", args.s0),
+        ));
+    }
     let robot = Robot::load(&args.robot)?;
     let d = robot.decoupled("the singularity study")?;
     let cfg = kin::StudyConfig {
-        samples: args.samples,
+        samples: usize::try_from(args.samples)?,
         s0: args.s0,
         seed: args.seed,
     };

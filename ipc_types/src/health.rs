@@ -35,13 +35,17 @@ pub mod warnings {
     /// The APF fuses fewer cameras than configured (the frames of some are stale or
     /// missing); `Health::last_error` names the cameras in use and those left out.
     pub const CAMERAS_PARTIAL: u32 = 1 << 5;
+    /// Not a warning: `Health::probe` holds no figure this cycle (the APF: nothing within
+    /// ρ of any control point), so `dapf status` shows "-" rather than a number.
+    pub const NO_PROBE: u32 = 1 << 6;
     /// Every known bit; any other bit is rejected by validation.
     pub const ALL: u32 = RT_PRIORITY_DENIED
         | MLOCK_DENIED
         | AFFINITY_DENIED
         | ROBOT_HELD
         | ROBOT_SLOWED
-        | CAMERAS_PARTIAL;
+        | CAMERAS_PARTIAL
+        | NO_PROBE;
 }
 
 /// Lifecycle state of a process, stored as `u32` in [`Health::state`].
@@ -589,12 +593,12 @@ mod tests {
                 field: Field::new("Health.warnings"),
                 value: 0x204,
                 unknown: 0x200,
-                known: 0x3f
+                known: 0x7f
             }
         );
         assert_eq!(
             err.to_string(),
-            "Health.warnings = 0x204 has unknown bits 0x200 (known: 0x3f)"
+            "Health.warnings = 0x204 has unknown bits 0x200 (known: 0x7f)"
         );
     }
 

@@ -867,7 +867,9 @@ impl Daemon {
                         .map(|b| now.saturating_sub(b).as_secs_f64() * 1e3),
                     last_error: own_error.or_else(|| p.last_error.clone()),
                     config_generation: h.map(|h| h.config_generation),
-                    probe: h.map(|h| h.probe),
+                    probe: h
+                        .filter(|h| h.warnings & warnings::NO_PROBE == 0)
+                        .map(|h| h.probe),
                     robot_held: h.is_some_and(|h| h.warnings & warnings::ROBOT_HELD != 0),
                     cameras_partial: h.is_some_and(|h| h.warnings & warnings::CAMERAS_PARTIAL != 0),
                     last_failure_mono_ns: p.last_failure.map(nanos),

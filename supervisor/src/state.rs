@@ -434,7 +434,8 @@ pub struct ProcessRow {
     pub last_error: Option<String>,
     /// Live-configuration generation the process reports it runs with.
     pub config_generation: Option<u64>,
-    /// The process's `Health::probe` figure.
+    /// The process's `Health::probe` figure; `None` without a heartbeat or when the
+    /// heartbeat says the probe has no figure (the APF with nothing within ρ).
     pub probe: Option<f64>,
     /// The driver's robot takes no commands (protective or emergency stop, no program on
     /// its controller; `last_error` says why): the `ROBOT_HELD` warning of its heartbeat.

@@ -105,8 +105,9 @@ pub struct BodyOverrides {
     pub tool: Option<ToolCapsule>,
 }
 
-/// A tool capsule: from the flange `length_m` along the flange's z axis (0 gives a ball on
-/// the flange).
+/// A tool capsule: from the flange `length_m` towards the TCP (the model's tool offset,
+/// [`Model::tool`]), or along the flange's z axis when the TCP is on the flange; 0 gives a
+/// ball on the flange.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ToolCapsule {
     /// Length beyond the flange, m (≥ 0).
@@ -656,7 +657,8 @@ impl BodyModel {
     }
 
     /// This body with `overrides` applied (radii by capsule name; a tool capsule added on
-    /// the last link, from the flange along its z axis). `model` is the body's model.
+    /// the last link, from the flange towards the TCP, [`ToolCapsule`]). `model` is the
+    /// body's model, with its tool.
     ///
     /// # Errors
     /// [`BodyBuildError::UnknownCapsule`] for a name the body does not have, or an invalid
@@ -677,13 +679,21 @@ impl BodyModel {
                 });
             }
             let flange = model.flange();
+            // The tool's axis: towards the TCP (a gripper offset from the flange axis), else
+            // the flange's z axis.
+            let offset = model.tool().translation.vector;
+            let axis = if offset.norm() > 1e-9 {
+                offset.normalize()
+            } else {
+                Vector3::z()
+            };
             capsules.retain(|c| c.name != TOOL_CAPSULE);
             capsules.push(BodyCapsule {
                 name: TOOL_CAPSULE.to_owned(),
                 frame: BodyFrame::Link(model.dof() - 1),
                 a: flange.translation.vector,
                 b: flange
-                    .transform_point(&Point3::new(0.0, 0.0, tool.length_m))
+                    .transform_point(&Point3::from(axis * tool.length_m))
                     .coords,
                 radius_m: tool.radius_m,
             });

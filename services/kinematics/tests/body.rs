@@ -444,3 +444,56 @@ fn urdf_shapes_become_capsules_and_meshes_are_refused() {
         "t.urdf: capsule 'b': length = -1 must be finite and >= 0"
     );
 }
+
+/// With a tool offset from the flange axis (a gripper: 5 cm sideways, 15 cm out, 30° about
+/// y), the tool capsule runs from the flange towards the TCP, so the TCP lies on its axis.
+#[test]
+fn the_tool_capsule_points_at_an_offset_tcp() {
+    let (model, body) = body_of("ur10e");
+    let tooled = model.clone().with_tool(from_xyz_rpy(
+        [0.05, 0.0, 0.15],
+        [0.0, 30f64.to_radians(), 0.0],
+    ));
+    let length = (0.05f64.powi(2) + 0.15f64.powi(2)).sqrt();
+    let b = body
+        .with_overrides(
+            &tooled,
+            &BodyOverrides {
+                radii_m: Vec::new(),
+                tool: Some(ToolCapsule {
+                    length_m: length,
+                    radius_m: 0.04,
+                }),
+            },
+        )
+        .unwrap();
+    let tool = b
+        .capsules()
+        .iter()
+        .find(|c| c.name == TOOL_CAPSULE)
+        .unwrap();
+    // Link-5 frame: the capsule ends at the TCP, flange · tool.
+    let tcp = tooled.last_link_to_tcp().translation.vector;
+    assert!((tool.b - tcp).norm() < 1e-12, "{:?} vs {tcp:?}", tool.b);
+    assert!((tool.a - model.flange().translation.vector).norm() < 1e-12);
+    // Without a tool offset it keeps the flange's z axis.
+    let plain = body
+        .with_overrides(
+            &model,
+            &BodyOverrides {
+                radii_m: Vec::new(),
+                tool: Some(ToolCapsule {
+                    length_m: 0.1,
+                    radius_m: 0.04,
+                }),
+            },
+        )
+        .unwrap();
+    let t = plain
+        .capsules()
+        .iter()
+        .find(|c| c.name == TOOL_CAPSULE)
+        .unwrap();
+    let z = model.flange().rotation * Vector3::z();
+    assert!(((t.b - t.a) - 0.1 * z).norm() < 1e-12);
+}

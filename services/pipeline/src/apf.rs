@@ -102,16 +102,17 @@ impl ApfCycle {
         &self.out
     }
 
-    /// The health probe: the smallest control-point distance of the last step, m (ρ when
-    /// nothing is within ρ).
+    /// The health probe: the smallest control-point distance of the last step, m; `None`
+    /// when nothing is within ρ.
     #[must_use]
-    pub fn probe(&self) -> f64 {
-        self.out
+    pub fn probe(&self) -> Option<f64> {
+        let d = self
+            .out
             .control_points()
             .iter()
             .map(|c| c.d_min)
-            .fold(f64::INFINITY, f64::min)
-            .min(self.params.rho_m)
+            .fold(f64::INFINITY, f64::min);
+        (d < self.params.rho_m).then_some(d)
     }
 
     /// The diagnostics of the last step as an `apf/state` message with the header of the

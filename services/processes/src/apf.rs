@@ -10,7 +10,7 @@
 //! (fail safe). Without a joint state younger than
 //! [`dapf_pipeline::JOINT_STATE_TIMEOUT_NS`] nothing is published, so the driver's own
 //! command timeout stops the robot. The health probe is the smallest control-point
-//! distance, m (ρ when nothing is within ρ). The heartbeat's frames are the obstacle frames
+//! distance, m (no figure, `NO_PROBE`, when nothing is within ρ). The heartbeat's frames are the obstacle frames
 //! taken in, of the first camera (frames/s, and obstacle frames never taken in because a
 //! newer one came first); every cycle has its period as deadline, frame or not.
 
@@ -79,7 +79,10 @@ impl Stage for ApfProcess {
             self.states
                 .send_copy(state)
                 .map_err(|e| format!("apf/state could not be sent: {e:?}"))?;
-            cycle.set_probe(self.cycle.probe());
+            match self.cycle.probe() {
+                Some(d) => cycle.set_probe(d),
+                None => cycle.clear_probe(),
+            }
         }
         if self.partial.len() > 1 {
             let used = self.cycle.cameras_used() as usize;

@@ -107,12 +107,15 @@ fn shells(spec: &RunSpec, prefix: &str) -> Vec<Row> {
     let cycles = (spec.duration_s * 1e9 / drv as f64).round() as u64;
     let (mut next_apf, mut frames) = (START_NS, 0u64);
     let mut rows = Vec::new();
+    // APF steps with something within ρ, and with nothing.
+    let mut probes = [0usize; 2];
     for k in 0..cycles {
         let now = START_NS + k * drv;
         rt_driver.cycle_at(now, k, |c| driver.read(c)).unwrap();
         if now >= next_apf {
             next_apf += apf_period;
             rt_apf.cycle_at(now, k, |c| apf.step(c)).unwrap();
+            probes[usize::from(probe_of(&rt_apf, &apf, s.apf.rho_m))] += 1;
         }
         rt_driver.cycle_at(now, k, |c| driver.control(c)).unwrap();
         let (state, out) = (driver.cycle().state(), driver.cycle().output());
@@ -133,7 +136,30 @@ fn shells(spec: &RunSpec, prefix: &str) -> Vec<Row> {
             frames += 1;
         }
     }
+    assert!(
+        probes[0] > 0 && probes[1] > 0,
+        "steps with something within ρ and with nothing: {probes:?}"
+    );
     rows
+}
+
+/// Whether the APF's heartbeat says nothing is within ρ (the `NO_PROBE` bit, shown as "-"
+/// by `dapf status`); when something is, its probe is the smallest control-point distance.
+fn probe_of(rt: &Runtime, apf: &ApfProcess, rho: f64) -> bool {
+    let h = rt.health();
+    let d = apf
+        .cycle()
+        .output()
+        .control_points()
+        .iter()
+        .map(|c| c.d_min)
+        .fold(f64::INFINITY, f64::min);
+    let none = h.warnings & dapf_ipc_types::warnings::NO_PROBE != 0;
+    assert_eq!(none, d >= rho, "d = {d}, ρ = {rho}, {h:?}");
+    if !none {
+        assert_eq!(h.probe, d);
+    }
+    none
 }
 
 fn check(controller: ControllerKind, resize: Option<(u32, u32)>, prefix: &str) {

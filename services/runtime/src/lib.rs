@@ -272,7 +272,14 @@ impl Cycle<'_> {
     pub fn set_probe(&mut self, value: f64) {
         if value.is_finite() {
             self.health.probe = value;
+            self.health.warnings &= !dapf_ipc_types::warnings::NO_PROBE;
         }
+    }
+
+    /// Reports that the probe has no figure this cycle (the
+    /// [`dapf_ipc_types::warnings::NO_PROBE`] bit), until the next [`Cycle::set_probe`].
+    pub fn clear_probe(&mut self) {
+        self.health.warnings |= dapf_ipc_types::warnings::NO_PROBE;
     }
 
     /// Reports that this cycle processed the frame with sequence number `seq`: a source

@@ -232,35 +232,21 @@ impl DepthSpace {
         for v in 0..height {
             let row = &data[(v * width) as usize..((v + 1) * width) as usize];
             let (tj, dv) = (v >> LEAF_SHIFT, v & (LEAF - 1));
-            for (ti, seg) in row.chunks(LEAF as usize).enumerate() {
-                let ti = ti as u32;
-                let t = ((tj * leaf.w + ti) * LEAF * LEAF + dv * LEAF) as usize;
-                self.tiles[t..t + seg.len()].copy_from_slice(seg);
-                if seg.iter().all(|&r| r == 0) {
-                    continue;
-                }
-                // Per-segment sums fit in u32: 8 · 65535 · 7 < 2³².
-                let (mut n, mut mn, mut mx, mut sr, mut sur, mut su) =
-                    (0u32, u16::MAX, 0u16, 0u32, 0u32, 0u32);
-                for (du, &r) in seg.iter().enumerate() {
-                    let nz = u32::from(r != 0);
-                    n += nz;
-                    mn = mn.min(if r != 0 { r } else { u16::MAX });
-                    mx = mx.max(r);
-                    sr += u32::from(r);
-                    sur += du as u32 * u32::from(r);
-                    su += du as u32 * nz;
-                }
-                let u0 = u64::from(ti * LEAF);
-                let node = &mut self.nodes[(tj * leaf.w + ti) as usize];
-                node.n += n;
-                node.min_raw = node.min_raw.min(mn);
-                node.max_raw = node.max_raw.max(mx);
-                node.s_raw += u64::from(sr);
-                node.s_uraw += u0 * u64::from(sr) + u64::from(sur);
-                node.s_vraw += u64::from(v) * u64::from(sr);
-                node.s_u += u0 * u64::from(n) + u64::from(su);
-                node.s_v += u64::from(v) * u64::from(n);
+            // Whole segments as fixed-size arrays (the copy and the sums compile to a few
+            // vector instructions); the last, partial one padded with 0, as the tiles are
+            // outside the image.
+            let mut chunks = row.chunks_exact(W);
+            let mut ti = 0;
+            for chunk in &mut chunks {
+                let seg: [u16; W] = chunk.try_into().expect("a whole segment");
+                self.add_segment(leaf, ti, tj, dv, v, &seg);
+                ti += 1;
+            }
+            let rest = chunks.remainder();
+            if !rest.is_empty() {
+                let mut seg = [0u16; W];
+                seg[..rest.len()].copy_from_slice(rest);
+                self.add_segment(leaf, ti, tj, dv, v, &seg);
             }
         }
         for l in 1..self.levels.len() {
@@ -276,6 +262,39 @@ impl DepthSpace {
             }
         }
         Ok(())
+    }
+
+    /// Copies one 8-px row segment of image row `v` into tile `(ti, tj)` (row `dv` of it)
+    /// and adds its statistics to the leaf.
+    #[inline(always)]
+    fn add_segment(&mut self, leaf: Level, ti: u32, tj: u32, dv: u32, v: u32, seg: &[u16; W]) {
+        let t = ((tj * leaf.w + ti) * LEAF * LEAF + dv * LEAF) as usize;
+        self.tiles[t..t + W].copy_from_slice(seg);
+        if seg.iter().fold(0, |a, &r| a | r) == 0 {
+            return;
+        }
+        // Per-segment sums fit in u32: 8 · 65535 · 7 < 2³².
+        let (mut n, mut mn, mut mx, mut sr, mut sur, mut su) =
+            (0u32, u16::MAX, 0u16, 0u32, 0u32, 0u32);
+        for (du, &r) in seg.iter().enumerate() {
+            let nz = u32::from(r != 0);
+            n += nz;
+            mn = mn.min(if r != 0 { r } else { u16::MAX });
+            mx = mx.max(r);
+            sr += u32::from(r);
+            sur += du as u32 * u32::from(r);
+            su += du as u32 * nz;
+        }
+        let u0 = u64::from(ti * LEAF);
+        let node = &mut self.nodes[(tj * leaf.w + ti) as usize];
+        node.n += n;
+        node.min_raw = node.min_raw.min(mn);
+        node.max_raw = node.max_raw.max(mx);
+        node.s_raw += u64::from(sr);
+        node.s_uraw += u0 * u64::from(sr) + u64::from(sur);
+        node.s_vraw += u64::from(v) * u64::from(sr);
+        node.s_u += u0 * u64::from(n) + u64::from(su);
+        node.s_v += u64::from(v) * u64::from(n);
     }
 
     /// Whether the last frame's camera sees the whole ρ-ball of `query`

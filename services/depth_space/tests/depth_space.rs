@@ -293,8 +293,9 @@ fn size_errors() {
         .found());
 }
 
-/// A random scene: camera looking at the workspace, 1–5 spheres and boxes, some speckle.
-fn scene(rng: &mut ChaCha8Rng, data: &mut [u16]) -> Camera {
+/// A random scene: camera looking at the workspace, 1–5 spheres and boxes, some speckle;
+/// `width × height` px.
+fn scene(rng: &mut ChaCha8Rng, data: &mut [u16], width: u32, height: u32) -> Camera {
     let centre = Vector3::new(0.0, 0.0, 0.8);
     let (dist, az, el) = (
         rng.random_range(1.2..3.5),
@@ -307,10 +308,10 @@ fn scene(rng: &mut ChaCha8Rng, data: &mut [u16]) -> Camera {
     let intrinsics = Intrinsics {
         fx: rng.random_range(580.0..640.0),
         fy: rng.random_range(580.0..640.0),
-        cx: rng.random_range(300.0..340.0),
-        cy: rng.random_range(220.0..260.0),
-        width: 640,
-        height: 480,
+        cx: f64::from(width / 2) + rng.random_range(-20.0..20.0),
+        cy: f64::from(height / 2) + rng.random_range(-20.0..20.0),
+        width,
+        height,
     };
     let scale = if rng.random_bool(0.5) {
         0.001
@@ -454,7 +455,7 @@ fn fast_path_equals_reference_on_random_scenes() {
     let mut space = DepthSpace::new(640, 480).unwrap();
     let (mut found, mut total) = (0, 0);
     for s in 0..200 {
-        let cam = scene(&mut rng, &mut data);
+        let cam = scene(&mut rng, &mut data, 640, 480);
         let image = DepthImage::new(640, 480, &data).unwrap();
         space.update(&cam, &image).unwrap();
         for (k, query) in queries(&mut rng, &cam, &data).into_iter().enumerate() {
@@ -494,6 +495,43 @@ fn fast_path_equals_reference_on_random_scenes() {
     );
 }
 
+/// A frame whose sides are no multiple of the 8-px tiles (the last tile column and row
+/// lie partly outside the image) gives the reference's answers too.
+#[test]
+fn fast_path_equals_reference_on_frames_of_odd_size() {
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    let (w, h) = (613, 457);
+    let mut data = vec![0u16; (w * h) as usize];
+    let mut space = DepthSpace::new(w, h).unwrap();
+    let mut found = 0;
+    for s in 0..40 {
+        let cam = scene(&mut rng, &mut data, w, h);
+        let image = DepthImage::new(w, h, &data).unwrap();
+        space.update(&cam, &image).unwrap();
+        // Something in the last, partial tile column and row.
+        data[(h * w - 1) as usize] = 1000;
+        let image = DepthImage::new(w, h, &data).unwrap();
+        space.update(&cam, &image).unwrap();
+        let mut all = queries(&mut rng, &cam, &data);
+        all.push(DistanceQuery {
+            point: cam.to_base(&cam.backproject(f64::from(w - 1), f64::from(h - 1), 1.1)),
+            rho_m: 0.3,
+            mean: true,
+        });
+        for (k, query) in all.into_iter().enumerate() {
+            let reference = reference_distance(&cam, &image, &query);
+            found += usize::from(reference.found());
+            assert_same(
+                &space.query(&query),
+                &reference,
+                true,
+                &format!("odd-size scene {s} query {k}"),
+            );
+        }
+    }
+    assert!(found > 40, "{found} queries found something");
+}
+
 #[test]
 fn query_does_not_allocate() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
@@ -501,7 +539,7 @@ fn query_does_not_allocate() {
     let mut space = DepthSpace::new(640, 480).unwrap();
     let mut checked = 0;
     for _ in 0..5 {
-        let cam = scene(&mut rng, &mut data);
+        let cam = scene(&mut rng, &mut data, 640, 480);
         let qs = queries(&mut rng, &cam, &data);
         let image = DepthImage::new(640, 480, &data).unwrap();
         let (found, allocations) = count_thread_allocations(|| {

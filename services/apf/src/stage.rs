@@ -183,7 +183,7 @@ impl ApfStage {
     }
 
     /// Takes in a new obstacle frame of `camera` (preprocesses it for the distance
-    /// queries, about 0.4 ms for 640×480). On error that camera's previous frame is
+    /// queries, 0.2–0.35 ms for 640×480 on the project's VM). On error that camera's previous frame is
     /// dropped too, so it drops out of the fusion rather than keep distances that no
     /// longer match.
     ///

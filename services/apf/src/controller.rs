@@ -49,6 +49,12 @@ pub trait DistanceField {
         true
     }
 
+    /// [`DistanceField::distance`] and [`DistanceField::covers`] of one query together (a
+    /// depth space answers both from one projection of the point).
+    fn distance_covered(&self, query: &DistanceQuery) -> (PointDistance, bool) {
+        (self.distance(query), self.covers(query))
+    }
+
     /// Whether this field's camera cannot see `point` (base frame) because the robot is in
     /// the way: what it says of that point is the robot filter's guess, not an observation
     /// ([`crate::visibility`]). A field that knows the whole scene never does.
@@ -74,6 +80,10 @@ impl DistanceField for DepthSpace {
 
     fn covers(&self, query: &DistanceQuery) -> bool {
         DepthSpace::covers(self, query)
+    }
+
+    fn distance_covered(&self, query: &DistanceQuery) -> (PointDistance, bool) {
+        self.query_covered(query)
     }
 }
 

@@ -60,8 +60,7 @@ impl DistanceField for FusedField<'_> {
         let mut d = [PointDistance::none(); MAX_CAMERAS];
         let mut covers = [false; MAX_CAMERAS];
         for (i, field) in self.fields.iter().enumerate() {
-            d[i] = field.distance(&nearest_only);
-            covers[i] = field.covers(query);
+            (d[i], covers[i]) = field.distance_covered(&nearest_only);
         }
         // Camera `b`'s bound stands unless a nearer point another camera reports is one
         // the robot hides from `b`.

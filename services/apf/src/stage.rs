@@ -83,6 +83,10 @@ impl DistanceField for Seen<'_> {
         self.space.covers(query)
     }
 
+    fn distance_covered(&self, query: &DistanceQuery) -> (PointDistance, bool) {
+        self.space.query_covered(query)
+    }
+
     fn hides(&self, point: &Vector3<f64>) -> bool {
         robot_hides(&self.eye, self.robot, point)
     }

@@ -339,11 +339,18 @@ impl DepthSpace {
     /// that), `count` equal, `mean` within 1e-9 m. Does not allocate.
     #[must_use]
     pub fn query(&self, query: &DistanceQuery) -> PointDistance {
+        self.query_covered(query).0
+    }
+
+    /// [`query`](Self::query) and [`covers`](Self::covers) of `query` together, from one
+    /// projection of the point.
+    #[must_use]
+    pub fn query_covered(&self, query: &DistanceQuery) -> (PointDistance, bool) {
         let Some(camera) = &self.camera else {
-            return PointDistance::none();
+            return (PointDistance::none(), false);
         };
         let Some(probe) = Probe::new(camera, self.width, self.height, query) else {
-            return PointDistance::none();
+            return (PointDistance::none(), false);
         };
         let (best_sq, best) = self.nearest(&probe);
         let (count, sum) = if query.mean && best_sq.is_finite() {
@@ -351,7 +358,7 @@ impl DepthSpace {
         } else {
             (0, [0.0; 3])
         };
-        probe.finish(best_sq, best, count, sum)
+        (probe.finish(best_sq, best, count, sum), probe.covered)
     }
 
     fn node(&self, level: u32, i: u32, j: u32) -> &Node {

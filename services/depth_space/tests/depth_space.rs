@@ -468,6 +468,12 @@ fn fast_path_equals_reference_on_random_scenes() {
                 true,
                 &format!("scene {s} query {k}"),
             );
+            // One projection answers both.
+            assert_eq!(
+                space.query_covered(&query),
+                (space.query(&query), space.covers(&query)),
+                "scene {s} query {k}"
+            );
             let nearest_only = DistanceQuery {
                 mean: false,
                 ..query

@@ -825,8 +825,8 @@ mod tests {
         out
     }
 
-    #[test]
-    fn a_frame_after_others_is_the_frame_alone() {
+    /// A 320 × 240 camera at the origin, looking along +z.
+    fn camera() -> Camera {
         let intrinsics = Intrinsics {
             fx: 300.0,
             fy: 300.0,
@@ -835,7 +835,12 @@ mod tests {
             width: 320,
             height: 240,
         };
-        let camera = Camera::new(intrinsics, Frame::identity(), 0.001).unwrap();
+        Camera::new(intrinsics, Frame::identity(), 0.001).unwrap()
+    }
+
+    #[test]
+    fn a_frame_after_others_is_the_frame_alone() {
+        let camera = camera();
         let mut reused = Renderer::new(&camera);
         let n = 320 * 240;
         for k in [0, 1, 2, 3, 0, 2] {
@@ -873,15 +878,7 @@ mod tests {
 
     #[test]
     fn a_backdrop_gives_the_frame_of_all_objects() {
-        let intrinsics = Intrinsics {
-            fx: 300.0,
-            fy: 300.0,
-            cx: 160.0,
-            cy: 120.0,
-            width: 320,
-            height: 240,
-        };
-        let camera = Camera::new(intrinsics, Frame::identity(), 0.001).unwrap();
+        let camera = camera();
         let config = RenderConfig {
             background_bgr: [1, 2, 3],
             ..RenderConfig::default()

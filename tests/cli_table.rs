@@ -304,6 +304,14 @@ const CASES: &[Case] = &[
         "missing.toml: cannot read",
     ),
     case("scenario --help", "", 0, "--json"),
+    // The APF reads the tool of [task]: a process list without it would not restart on a
+    // tool change.
+    case(
+        "config check {tmp}/no-task.toml",
+        "",
+        2,
+        "processes.apf.sections: dapf-apf reads [task] too: add \"task\"",
+    ),
     case(
         "kin ik --pose {\"position\":[0.5,0,0.5],\"rpy\":[0,0,0],\"frame\":\"tool\"}",
         "",
@@ -442,6 +450,14 @@ fn write_files(tmp: &Path) -> usize {
         "[processes.camera]\nbinary = \"dapf-camera\"\nrestart = \"sometimes\"\n",
     );
     write("above.toml", "stray = 1\n[supervisor]\n");
+    write(
+        "no-task.toml",
+        &base.replacen(
+            "sections = [\"apf\", \"robot\", \"task\"]",
+            "sections = [\"apf\", \"robot\"]",
+            1,
+        ),
+    );
     let state = tmp.join("state");
     write(
         "instance.toml",

@@ -50,6 +50,16 @@ pub const MAX_PROCESS_NAME_LEN: usize = 32;
 /// Longest live TOML text: the capacity of `LiveConfig::toml`.
 pub const MAX_LIVE_TOML_LEN: usize = 4096;
 
+/// The sections each of dapf's stage binaries reads, which its process's `sections` must
+/// list so that a change of them restarts it: the APF and the driver read the tool of
+/// `[task]` (the TCP), every stage the robot.
+pub const STAGE_SECTIONS: &[(&str, &[&str])] = &[
+    ("dapf-camera", &["camera", "robot"]),
+    ("dapf-segmentation", &["segmentation", "camera", "robot"]),
+    ("dapf-apf", &["apf", "robot", "task"]),
+    ("dapf-driver", &["driver", "task", "robot"]),
+];
+
 /// The whole configuration.
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 pub struct Config {
@@ -371,6 +381,31 @@ impl Config {
             for section in &p.sections {
                 if self.section(section).is_none() {
                     return Err((key("sections"), format!("no [{section}] section")));
+                }
+            }
+            let binary = std::path::Path::new(&p.binary)
+                .file_name()
+                .and_then(|n| n.to_str())
+                .unwrap_or_default();
+            if let Some((_, reads)) = STAGE_SECTIONS.iter().find(|(b, _)| *b == binary) {
+                let missing: Vec<&str> = reads
+                    .iter()
+                    .copied()
+                    .filter(|r| !p.sections.iter().any(|s| s == r))
+                    .collect();
+                if !missing.is_empty() {
+                    return Err((
+                        key("sections"),
+                        format!(
+                            "{binary} reads [{}] too: add {} (else a change there would not restart it)",
+                            missing.join("], ["),
+                            missing
+                                .iter()
+                                .map(|m| format!("\"{m}\""))
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
+                    ));
                 }
             }
             for live in &p.live {

@@ -179,18 +179,7 @@ fn control_point_jacobians_match_finite_differences() {
     let h = 1e-8;
     for name in BUILTIN_ROBOTS {
         let (model, body) = body_of(name);
-        let body = body
-            .with_overrides(
-                &model,
-                &BodyOverrides {
-                    radii_m: Vec::new(),
-                    tool: Some(ToolCapsule {
-                        length_m: 0.1,
-                        radius_m: 0.04,
-                    }),
-                },
-            )
-            .unwrap();
+        let body = with_tool(&body, &model, 0.1);
         let mut cps = [ControlPoint {
             link: 0,
             local: Vector3::zeros(),
@@ -445,6 +434,28 @@ fn urdf_shapes_become_capsules_and_meshes_are_refused() {
     );
 }
 
+/// `body` with a tool capsule of `length_m` (radius 4 cm) on `model`.
+fn with_tool(body: &BodyModel, model: &Model, length_m: f64) -> BodyModel {
+    body.with_overrides(
+        model,
+        &BodyOverrides {
+            radii_m: Vec::new(),
+            tool: Some(ToolCapsule {
+                length_m,
+                radius_m: 0.04,
+            }),
+        },
+    )
+    .unwrap()
+}
+
+fn tool_capsule(body: &BodyModel) -> &BodyCapsule {
+    body.capsules()
+        .iter()
+        .find(|c| c.name == TOOL_CAPSULE)
+        .unwrap()
+}
+
 /// With a tool offset from the flange axis (a gripper: 5 cm sideways, 15 cm out, 30° about
 /// y), the tool capsule runs from the flange towards the TCP, so the TCP lies on its axis.
 #[test]
@@ -455,45 +466,15 @@ fn the_tool_capsule_points_at_an_offset_tcp() {
         [0.0, 30f64.to_radians(), 0.0],
     ));
     let length = (0.05f64.powi(2) + 0.15f64.powi(2)).sqrt();
-    let b = body
-        .with_overrides(
-            &tooled,
-            &BodyOverrides {
-                radii_m: Vec::new(),
-                tool: Some(ToolCapsule {
-                    length_m: length,
-                    radius_m: 0.04,
-                }),
-            },
-        )
-        .unwrap();
-    let tool = b
-        .capsules()
-        .iter()
-        .find(|c| c.name == TOOL_CAPSULE)
-        .unwrap();
+    let b = with_tool(&body, &tooled, length);
+    let tool = tool_capsule(&b);
     // Link-5 frame: the capsule ends at the TCP, flange · tool.
     let tcp = tooled.last_link_to_tcp().translation.vector;
     assert!((tool.b - tcp).norm() < 1e-12, "{:?} vs {tcp:?}", tool.b);
     assert!((tool.a - model.flange().translation.vector).norm() < 1e-12);
     // Without a tool offset it keeps the flange's z axis.
-    let plain = body
-        .with_overrides(
-            &model,
-            &BodyOverrides {
-                radii_m: Vec::new(),
-                tool: Some(ToolCapsule {
-                    length_m: 0.1,
-                    radius_m: 0.04,
-                }),
-            },
-        )
-        .unwrap();
-    let t = plain
-        .capsules()
-        .iter()
-        .find(|c| c.name == TOOL_CAPSULE)
-        .unwrap();
+    let plain = with_tool(&body, &model, 0.1);
+    let t = tool_capsule(&plain);
     let z = model.flange().rotation * Vector3::z();
     assert!(((t.b - t.a) - 0.1 * z).norm() < 1e-12);
 }

@@ -52,7 +52,8 @@ pub const MAX_LIVE_TOML_LEN: usize = 4096;
 
 /// The sections each of dapf's stage binaries reads, which its process's `sections` must
 /// list so that a change of them restarts it: the APF and the driver read the tool of
-/// `[task]` (the TCP), every stage the robot.
+/// `[task]` (the TCP), every stage the robot. `"cameras"` or `"cameras.<name>"` stands for
+/// `"camera"`.
 pub const STAGE_SECTIONS: &[(&str, &[&str])] = &[
     ("dapf-camera", &["camera", "robot"]),
     ("dapf-segmentation", &["segmentation", "camera", "robot"]),
@@ -388,11 +389,13 @@ impl Config {
                 .and_then(|n| n.to_str())
                 .unwrap_or_default();
             if let Some((_, reads)) = STAGE_SECTIONS.iter().find(|(b, _)| *b == binary) {
-                let missing: Vec<&str> = reads
-                    .iter()
-                    .copied()
-                    .filter(|r| !p.sections.iter().any(|s| s == r))
-                    .collect();
+                // `[cameras.<name>]` tables stand for `[camera]` (laid over it).
+                let lists = |r: &str| {
+                    p.sections.iter().any(|s| {
+                        s == r || (r == "camera" && s.split('.').next() == Some("cameras"))
+                    })
+                };
+                let missing: Vec<&str> = reads.iter().copied().filter(|r| !lists(r)).collect();
                 if !missing.is_empty() {
                     return Err((
                         key("sections"),
@@ -1025,6 +1028,30 @@ rate_hz = 500.0
         let text = BASE.replace("gain = 1.0", "gain = = 1.0");
         let err = parse(&text).unwrap_err();
         assert_eq!(err.line, Some(17), "{err}");
+    }
+
+    /// A stage binary's process lists what the binary reads; `[cameras.<name>]` stands for
+    /// `[camera]`.
+    #[test]
+    fn a_stage_binary_lists_the_sections_it_reads() {
+        let text =
+            "[processes.apf]\nbinary = \"/opt/dapf/dapf-apf\"\nsections = [\"apf\", \"robot\"]\n\
+                    [apf]\n[robot]\n[task]\n";
+        let err = parse(text).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "config/default.toml:3:1: processes.apf.sections: dapf-apf reads [task] too: add \
+             \"task\" (else a change there would not restart it)"
+        );
+        let text = text.replace("\"robot\"]", "\"robot\", \"task\"]");
+        assert!(parse(&text).is_ok());
+        let camera = "[processes.cam]\nbinary = \"dapf-camera\"\nsections = [\"cameras.front\"]\n\
+                      [cameras.front]\nrate_hz = 30.0\n[robot]\n";
+        let err = parse(camera).unwrap_err().to_string();
+        assert!(err.ends_with("dapf-camera reads [robot] too: add \"robot\" (else a change there would not restart it)"), "{err}");
+        assert!(
+            parse(&camera.replace("\"cameras.front\"]", "\"cameras.front\", \"robot\"]")).is_ok()
+        );
     }
 
     #[test]

@@ -187,9 +187,9 @@ impl ApfStage {
     }
 
     /// Takes in a new obstacle frame of `camera` (preprocesses it for the distance
-    /// queries, 0.2–0.35 ms for 640×480 on the project's VM). On error that camera's previous frame is
-    /// dropped too, so it drops out of the fusion rather than keep distances that no
-    /// longer match.
+    /// queries, 0.2–0.35 ms for 640×480 on the project's VM). On error that camera's
+    /// previous frame is dropped too, so it drops out of the fusion rather than keep
+    /// distances that no longer match.
     ///
     /// # Panics
     /// When `camera` is not below [`Self::cameras`].

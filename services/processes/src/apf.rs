@@ -10,9 +10,10 @@
 //! (fail safe). Without a joint state younger than
 //! [`dapf_pipeline::JOINT_STATE_TIMEOUT_NS`] nothing is published, so the driver's own
 //! command timeout stops the robot. The health probe is the smallest control-point
-//! distance, m (no figure, `NO_PROBE`, when nothing is within ρ). The heartbeat's frames are the obstacle frames
-//! taken in, of the first camera (frames/s, and obstacle frames never taken in because a
-//! newer one came first); every cycle has its period as deadline, frame or not.
+//! distance, m (no figure, `NO_PROBE`, when nothing is within ρ). The heartbeat's frames
+//! are the obstacle frames taken in, of the first camera (frames/s, and obstacle frames
+//! never taken in because a newer one came first); every cycle has its period as
+//! deadline, frame or not.
 
 use crate::{apply_live_section, config_err, tooled_robot, ProcessError};
 use dapf_apf::ApfSection;

@@ -27,7 +27,7 @@ echo "== the live system (config/default.toml)"
 "$dapf" start
 trap '"$dapf" stop' EXIT
 echo "probe column: camera = scenario time s, segmentation = operator pixels,"
-echo "apf = closest control point to the operator m (0.4 = none within rho), driver = task loops"
+echo "apf = closest control point to the operator m (- = none within rho), driver = task loops"
 seconds=${DAPF_DEMO_SECONDS:-40}
 for ((t = 5; t <= seconds; t += 5)); do
   sleep 5

@@ -48,4 +48,4 @@ pub use equations::{
     stop_risk,
 };
 pub use fusion::FusedField;
-pub use stage::{ApfStage, ApfStageBuildError, FrameStamp, StageStep, MAX_CAMERAS};
+pub use stage::{ApfStage, ApfStageBuildError, FrameStamp, PreparedFrame, StageStep, MAX_CAMERAS};

@@ -2,7 +2,8 @@
 //! freshness.
 //!
 //! What the apf process (and the lockstep scenario runner) drive: frames arrive at camera
-//! rate through [`ApfStage::update_frame`], steps run at the APF rate through
+//! rate through [`ApfStage::update_frame`] (or are prepared elsewhere and swapped in by
+//! [`ApfStage::install_frame`]), steps run at the APF rate through
 //! [`ApfStage::step`]. A camera whose latest frame is older than `apf.frame_timeout_ms`
 //! drops out of the fusion of the cameras' distances ([`FusedField`]); when no camera has
 //! a fresh frame (or none has sent one) the scene is unknown: the controller then limits
@@ -48,18 +49,72 @@ pub struct StageStep {
 /// Most cameras a stage fuses.
 pub const MAX_CAMERAS: usize = 4;
 
-/// One camera's depth space, where the camera is, and the stamp of its latest frame.
-struct CameraSpace {
+/// One camera's obstacle frame preprocessed for the distance queries: its depth space,
+/// where the camera is, and the frame's stamp.
+///
+/// What [`ApfStage`] holds per camera, and what a process prepares off its control path:
+/// [`PreparedFrame::prepare`] takes 0.2–0.35 ms for 640×480 on the project's VM,
+/// [`ApfStage::install_frame`] then swaps it in in O(1). Preparing reuses the buffers
+/// (a frame of another size re-allocates them once).
+pub struct PreparedFrame {
     space: DepthSpace,
     eye: Vector3<f64>,
     frame: Option<FrameStamp>,
+}
+
+impl PreparedFrame {
+    /// An empty frame (no stamp) for images of `width × height`.
+    ///
+    /// # Errors
+    /// [`DepthSpaceError`] for an image size the depth space refuses.
+    pub fn new(width: u32, height: u32) -> Result<Self, DepthSpaceError> {
+        Ok(Self {
+            space: DepthSpace::new(width, height)?,
+            eye: Vector3::zeros(),
+            frame: None,
+        })
+    }
+
+    /// Preprocesses the obstacle image `image` seen by `model`, stamped `stamp`. On error
+    /// the frame is left without a stamp (nothing prepared).
+    ///
+    /// # Errors
+    /// [`DepthSpaceError`] for an image the depth space refuses.
+    pub fn prepare(
+        &mut self,
+        model: &Camera,
+        image: &DepthImage<'_>,
+        stamp: FrameStamp,
+    ) -> Result<(), DepthSpaceError> {
+        self.frame = None;
+        let (w, h) = (image.width(), image.height());
+        if self.space.width() != w || self.space.height() != h {
+            self.space = DepthSpace::new(w, h)?;
+        }
+        self.space.update(model, image)?;
+        self.eye = model.to_base(&Vector3::zeros());
+        self.frame = Some(stamp);
+        Ok(())
+    }
+
+    /// The stamp of the frame prepared; `None` when nothing is (or the last
+    /// [`PreparedFrame::prepare`] failed).
+    #[must_use]
+    pub fn stamp(&self) -> Option<FrameStamp> {
+        self.frame
+    }
+
+    /// Forgets the frame prepared (one that turned out not to be a camera image).
+    pub fn clear(&mut self) {
+        self.frame = None;
+    }
 }
 
 /// The controller, the depth space of every camera's latest obstacle frame and its stamp,
 /// and the robot's body for what it hides from each camera.
 pub struct ApfStage {
     controller: ApfController,
-    cameras: Vec<CameraSpace>,
+    cameras: Vec<PreparedFrame>,
     body: BodyModel,
     ws: Workspace,
     /// The body's capsules at the step's joint positions (several cameras only).
@@ -151,13 +206,7 @@ impl ApfStage {
         }
         let cameras = frames
             .iter()
-            .map(|&(w, h)| {
-                Ok(CameraSpace {
-                    space: DepthSpace::new(w, h)?,
-                    eye: Vector3::zeros(),
-                    frame: None,
-                })
-            })
+            .map(|&(w, h)| PreparedFrame::new(w, h))
             .collect::<Result<_, DepthSpaceError>>()?;
         Ok(Self {
             ws: Workspace::new(&model),
@@ -186,10 +235,9 @@ impl ApfStage {
         self.cameras.get(camera).and_then(|c| c.frame)
     }
 
-    /// Takes in a new obstacle frame of `camera` (preprocesses it for the distance
-    /// queries, 0.2–0.35 ms for 640×480 on the project's VM). On error that camera's
-    /// previous frame is dropped too, so it drops out of the fusion rather than keep
-    /// distances that no longer match.
+    /// Takes in a new obstacle frame of `camera`, preprocessing it in place
+    /// ([`PreparedFrame::prepare`]). On error that camera's previous frame is dropped too,
+    /// so it drops out of the fusion rather than keep distances that no longer match.
     ///
     /// # Panics
     /// When `camera` is not below [`Self::cameras`].
@@ -200,16 +248,18 @@ impl ApfStage {
         image: &DepthImage<'_>,
         stamp: FrameStamp,
     ) -> Result<(), DepthSpaceError> {
-        let c = &mut self.cameras[camera];
-        c.frame = None;
-        let (w, h) = (image.width(), image.height());
-        if c.space.width() != w || c.space.height() != h {
-            c.space = DepthSpace::new(w, h)?;
-        }
-        c.space.update(model, image)?;
-        c.eye = model.to_base(&Vector3::zeros());
-        c.frame = Some(stamp);
-        Ok(())
+        self.cameras[camera].prepare(model, image, stamp)
+    }
+
+    /// Takes in the frame `prepared` for `camera` elsewhere (a swap: O(1), no copy).
+    /// `prepared` gets the camera's previous frame back, whose buffers the next
+    /// [`PreparedFrame::prepare`] reuses. A `prepared` without a stamp drops the camera
+    /// out of the fusion, as a failed [`Self::update_frame`] does.
+    ///
+    /// # Panics
+    /// When `camera` is not below [`Self::cameras`].
+    pub fn install_frame(&mut self, camera: usize, prepared: &mut PreparedFrame) {
+        std::mem::swap(&mut self.cameras[camera], prepared);
     }
 
     /// Forgets `camera`'s frame (one that could not be taken in): it drops out of the
@@ -218,7 +268,7 @@ impl ApfStage {
     /// # Panics
     /// When `camera` is not below [`Self::cameras`].
     pub fn drop_frame(&mut self, camera: usize) {
-        self.cameras[camera].frame = None;
+        self.cameras[camera].clear();
     }
 
     /// One controller step at `t_ns` (the same clock as the camera stamps) on the latest

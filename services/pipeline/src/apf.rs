@@ -2,8 +2,9 @@
 
 use dapf_apf::{
     ApfOutput, ApfSection, ApfStage, ApfStageBuildError, ApfStepError, ControllerKind, FrameStamp,
+    PreparedFrame,
 };
-use dapf_depth_space::{CameraError, DepthSpaceError};
+use dapf_depth_space::{Camera, CameraError, DepthImage, DepthSpaceError};
 use dapf_ipc_types::{
     ApfCommand, ApfState, ControlPointState, FrameHeader, JointState, SampleHeader,
     ValidationError, MAX_STATE_POINTS, TCP_POINT,
@@ -158,8 +159,9 @@ impl ApfCycle {
     }
 
     /// Takes in camera `index`'s latest obstacle frame (header and pixels) if it is not
-    /// the one taken in last; `Ok(true)` when it was new. On error that camera drops out
-    /// (the scene turns unknown when it was the only one).
+    /// the one taken in last, preparing it in place ([`prepare_frame`]); `Ok(true)` when it
+    /// was new. On error that camera drops out (the scene turns unknown when it was the
+    /// only one).
     ///
     /// # Errors
     /// [`ApfCycleError`] for a frame that is not a camera image.
@@ -178,21 +180,39 @@ impl ApfCycle {
             return Ok(false);
         }
         self.frames[index] = Some(header.header);
-        let taken = camera_from_header(header)
-            .map_err(ApfCycleError::from)
-            .and_then(|camera| Ok((camera, depth_image(header, pixels)?)))
-            .and_then(|(camera, image)| {
-                let stamp = FrameStamp {
-                    seq: header.header.seq,
-                    camera_stamp_ns: header.header.stamp_ns,
-                    camera_seq: header.header.source_seq,
-                };
-                Ok(self.stage.update_frame(index, &camera, &image, stamp)?)
-            });
+        let taken = frame_input(header, pixels).and_then(|(camera, image, stamp)| {
+            Ok(self.stage.update_frame(index, &camera, &image, stamp)?)
+        });
         if taken.is_err() {
             self.stage.drop_frame(index);
         }
         taken.map(|()| true)
+    }
+
+    /// Takes in camera `index`'s frame `prepared` by [`prepare_frame`] (off the control
+    /// path: an O(1) swap, see [`ApfStage::install_frame`]); `prepared` gets the camera's
+    /// previous frame back, for its buffers. The stamp of the frame taken in; `None` when
+    /// `prepared` held none (the camera then drops out).
+    ///
+    /// # Panics
+    /// When `index` is not one of the cycle's cameras.
+    pub fn install_frame(
+        &mut self,
+        index: usize,
+        prepared: &mut PreparedFrame,
+    ) -> Option<FrameStamp> {
+        let stamp = prepared.stamp();
+        self.stage.install_frame(index, prepared);
+        stamp
+    }
+
+    /// Drops camera `index`'s frame (one that could not be prepared): it drops out of the
+    /// fusion until its next frame.
+    ///
+    /// # Panics
+    /// When `index` is not one of the cycle's cameras.
+    pub fn drop_frame(&mut self, index: usize) {
+        self.stage.drop_frame(index);
     }
 
     /// One controller step at `now_ns` on the latest joint state: the command to send,
@@ -241,4 +261,39 @@ impl ApfCycle {
             o.scene_unknown,
         )?))
     }
+}
+
+/// Prepares the obstacle frame `header` + `pixels` into `into` for the distance queries,
+/// as [`ApfCycle::take_frame`] does in place: what a process runs off its control path,
+/// handing the result to [`ApfCycle::install_frame`]. On error `into` holds no frame.
+///
+/// # Errors
+/// [`ApfCycleError`] for a frame that is not a camera image.
+pub fn prepare_frame(
+    header: &FrameHeader,
+    pixels: &[u16],
+    into: &mut PreparedFrame,
+) -> Result<(), ApfCycleError> {
+    let prepared = frame_input(header, pixels)
+        .and_then(|(camera, image, stamp)| Ok(into.prepare(&camera, &image, stamp)?));
+    if prepared.is_err() {
+        // A frame that is no camera image leaves nothing prepared either.
+        into.clear();
+    }
+    prepared
+}
+
+/// The camera, the depth image and the stamp of an obstacle frame.
+fn frame_input<'a>(
+    header: &FrameHeader,
+    pixels: &'a [u16],
+) -> Result<(Camera, DepthImage<'a>, FrameStamp), ApfCycleError> {
+    let camera = camera_from_header(header)?;
+    let image = depth_image(header, pixels)?;
+    let stamp = FrameStamp {
+        seq: header.header.seq,
+        camera_stamp_ns: header.header.stamp_ns,
+        camera_seq: header.header.source_seq,
+    };
+    Ok((camera, image, stamp))
 }

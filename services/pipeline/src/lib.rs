@@ -35,9 +35,10 @@ mod robot;
 pub mod schema;
 mod segmentation;
 
-pub use apf::{ApfCycle, ApfCycleError, JOINT_STATE_TIMEOUT_NS};
+pub use apf::{prepare_frame, ApfCycle, ApfCycleError, JOINT_STATE_TIMEOUT_NS};
 pub use camera::{CameraCycle, CameraFrame};
 pub use cameras::{camera, cameras, NamedCamera};
+pub use dapf_apf::PreparedFrame;
 pub use driver::{
     BackendFault, BackendHealth, BackendStatus, DriverCycle, DriverCycleBuildError,
     MAX_CONSECUTIVE_RETRIES,

@@ -14,22 +14,44 @@
 //! are the obstacle frames taken in, of the first camera (frames/s, and obstacle frames
 //! never taken in because a newer one came first); every cycle has its period as
 //! deadline, frame or not.
+//!
+//! The frame update stays off the control path. A frame worker thread, with its own
+//! iceoryx2 node (`<name>-frames`) and obstacle readers, looks for new frames every
+//! [`FRAME_POLL_NS`] and prepares each one ([`dapf_pipeline::prepare_frame`], 0.2–0.35 ms
+//! for 640×480) into a buffer of its own; it then swaps it into the camera's slot. A
+//! control cycle takes in what the slots hold by swapping once more (O(1): no copy, no
+//! allocation, and a slot the worker holds at that moment waits for the next cycle). Three
+//! buffers per camera go round: the one in use, the one in the slot, the one being
+//! prepared. [`ApfProcess::inline`] keeps the update in the cycle instead, for runs on a
+//! simulated clock (the lockstep test).
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{mpsc, Arc, Mutex};
+use std::thread::JoinHandle;
 
 use crate::{apply_live_section, config_err, tooled_robot, ProcessError};
 use dapf_apf::ApfSection;
 use dapf_ipc_types::{services, warnings, ApfCommand, ApfState, JointState};
-use dapf_pipeline::{period_ns, ApfCycle, NamedCamera};
-use dapf_runtime::{
-    Cycle, LatestFrameReader, LatestReader, Runtime, RuntimeOptions, Stage, StageError,
+use dapf_pipeline::{
+    period_ns, prepare_frame, ApfCycle, ApfCycleError, NamedCamera, PreparedFrame,
 };
+use dapf_runtime::{
+    create_node, monotonic_ns, sleep_until_ns, Cycle, LatestFrameReader, LatestReader, Runtime,
+    RuntimeInitError, RuntimeOptions, Stage, StageError,
+};
+use iceoryx2::config::Config;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
+
+/// How often the frame worker looks for new obstacle frames, ns (0.5 ms: a frame waits at
+/// most that long before it is prepared).
+pub const FRAME_POLL_NS: u64 = 500_000;
 
 /// The APF shell: [`ApfCycle`] bound to every camera's obstacle frames,
 /// `robot/joint_state`, `apf/command` and `apf/state`.
 pub struct ApfProcess {
     cycle: ApfCycle,
-    obstacles: Vec<LatestFrameReader<u16>>,
+    frames: Frames,
     /// The `CAMERAS_PARTIAL` message of each set of cameras in use (bit `i`: camera `i`),
     /// written at start so that the loop formats nothing; `None` for all of them.
     partial: Vec<Option<String>>,
@@ -55,17 +77,7 @@ impl Stage for ApfProcess {
 
     fn step(&mut self, cycle: &mut Cycle<'_>) -> Result<(), StageError> {
         self.joints.poll();
-        let mut rejected = self.joints.rejected();
-        for (i, reader) in self.obstacles.iter_mut().enumerate() {
-            reader.poll();
-            rejected += reader.rejected();
-            let frame = reader.latest();
-            let seq = frame.map(|(header, _)| header.header.seq);
-            // The heartbeat's frames are the first camera's (one sequence per heartbeat).
-            if let (true, Some(seq), 0) = (self.cycle.take_frame(i, frame)?, seq, i) {
-                cycle.frame_processed(seq);
-            }
-        }
+        let rejected = self.joints.rejected() + self.frames.take_in(&mut self.cycle, cycle)?;
         cycle.count_rejected(&mut self.rejected, rejected);
         // Stamped when sent: the joint state may be younger than the cycle's start.
         if let Some(command) = self
@@ -101,11 +113,43 @@ impl ApfProcess {
     }
 
     /// The shell of `runtime`'s configuration (`[apf]`, `[camera]` / `[cameras.*]` for the
-    /// cameras and their frame sizes, `[robot]` and `[task]`'s tool), its ports open.
+    /// cameras and their frame sizes, `[robot]` and `[task]`'s tool), its ports open and its
+    /// frame worker running: what the process runs.
     ///
     /// # Errors
     /// [`ProcessError`] naming the section or port that failed.
     pub fn new(runtime: &Runtime) -> Result<Self, ProcessError> {
+        Self::build(runtime, true)
+    }
+
+    /// As [`ApfProcess::new`], taking each obstacle frame in within the control cycle
+    /// that first sees it (no worker thread): the same frames at the same cycles on a
+    /// simulated clock, as the lockstep scenario runner does.
+    ///
+    /// # Errors
+    /// As [`ApfProcess::new`].
+    pub fn inline(runtime: &Runtime) -> Result<Self, ProcessError> {
+        Self::build(runtime, false)
+    }
+
+    /// The sequence number of the newest obstacle frame of camera `camera` the frame
+    /// worker has handled (prepared and handed over, or found to be no camera image);
+    /// `None` before the first, and always without a worker ([`ApfProcess::inline`]).
+    /// What a run on a simulated clock waits for before the next cycle.
+    ///
+    /// # Panics
+    /// When `camera` is not one of the cameras.
+    #[must_use]
+    pub fn frame_handled(&self, camera: usize) -> Option<u64> {
+        match &self.frames {
+            Frames::Inline(_) => None,
+            Frames::Worker(w) => w.shared.handled[camera]
+                .load(Ordering::Acquire)
+                .checked_sub(1),
+        }
+    }
+
+    fn build(runtime: &Runtime, worker: bool) -> Result<Self, ProcessError> {
         let params: ApfSection = runtime.section("apf")?;
         params.validate(6).map_err(config_err("apf"))?;
         let cameras = crate::cameras(runtime)?;
@@ -114,18 +158,242 @@ impl ApfProcess {
             .map(|c| (c.config.width, c.config.height))
             .collect();
         let (model, body) = tooled_robot(runtime)?;
+        let names: Vec<String> = cameras.iter().map(|c| c.services().obstacles).collect();
         Ok(Self {
             cycle: ApfCycle::new(params, model, &body, &sizes).map_err(config_err("apf"))?,
-            obstacles: cameras
-                .iter()
-                .map(|c| runtime.frame_reader(&c.services().obstacles))
-                .collect::<Result<_, _>>()?,
+            frames: if worker {
+                Frames::Worker(FrameWorker::start(runtime, &names, &sizes)?)
+            } else {
+                Frames::Inline(
+                    names
+                        .iter()
+                        .map(|name| runtime.frame_reader(name))
+                        .collect::<Result<_, _>>()?,
+                )
+            },
             partial: partial_messages(&cameras),
             joints: runtime.reader(services::ROBOT_JOINT_STATE)?,
             commands: runtime.publisher(services::APF_COMMAND)?,
             states: runtime.publisher(services::APF_STATE)?,
             rejected: 0,
         })
+    }
+}
+
+/// Where the obstacle frames are prepared.
+enum Frames {
+    /// In the control cycle that first sees them, from these readers.
+    Inline(Vec<LatestFrameReader<u16>>),
+    /// Off the control path, by a worker thread.
+    Worker(FrameWorker),
+}
+
+impl Frames {
+    /// Takes in every camera's newest frame, if new, into `apf`; the heartbeat's frames
+    /// are the first camera's (one sequence per heartbeat). The frames rejected so far.
+    ///
+    /// # Errors
+    /// The error of a frame that could not be prepared (that camera drops out), or the
+    /// worker's end.
+    fn take_in(&mut self, apf: &mut ApfCycle, cycle: &mut Cycle<'_>) -> Result<u64, StageError> {
+        let mut rejected = 0;
+        match self {
+            Frames::Inline(readers) => {
+                for (i, reader) in readers.iter_mut().enumerate() {
+                    reader.poll();
+                    rejected += reader.rejected();
+                    let frame = reader.latest();
+                    let seq = frame.map(|(header, _)| header.header.seq);
+                    if let (true, Some(seq), 0) = (apf.take_frame(i, frame)?, seq, i) {
+                        cycle.frame_processed(seq);
+                    }
+                }
+            }
+            Frames::Worker(worker) => {
+                if worker.thread.as_ref().is_none_or(JoinHandle::is_finished) {
+                    return Err("the frame worker thread has stopped".into());
+                }
+                let mut failed = None;
+                for (i, slot) in worker.shared.slots.iter().enumerate() {
+                    rejected += worker.shared.rejected[i].load(Ordering::Relaxed);
+                    // The worker holds a slot only for a swap: if now, the next cycle.
+                    let Ok(mut slot) = slot.try_lock() else {
+                        continue;
+                    };
+                    let slot = &mut *slot;
+                    if let Some(e) = slot.error.take() {
+                        apf.drop_frame(i);
+                        failed = Some(e);
+                    } else if std::mem::take(&mut slot.ready) {
+                        if let (Some(stamp), 0) = (apf.install_frame(i, &mut slot.frame), i) {
+                            cycle.frame_processed(stamp.seq);
+                        }
+                    }
+                }
+                if let Some(e) = failed {
+                    return Err(e.into());
+                }
+            }
+        }
+        Ok(rejected)
+    }
+}
+
+/// One camera's handover between the frame worker and the control loop.
+struct Slot {
+    /// A prepared frame when `ready`; otherwise a spare buffer for the worker.
+    frame: PreparedFrame,
+    /// `frame` holds a frame not yet taken in.
+    ready: bool,
+    /// The newest frame could not be prepared: the camera drops out.
+    error: Option<ApfCycleError>,
+}
+
+/// What the worker thread and the control loop share.
+struct Shared {
+    slots: Vec<Mutex<Slot>>,
+    /// Frames each camera's reader rejected so far.
+    rejected: Vec<AtomicU64>,
+    /// 1 + the sequence number of each camera's newest frame the worker has handled
+    /// (prepared or failed to); 0 before the first.
+    handled: Vec<AtomicU64>,
+    stop: AtomicBool,
+}
+
+/// The thread that prepares the obstacle frames off the control path.
+struct FrameWorker {
+    shared: Arc<Shared>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl FrameWorker {
+    /// Starts the worker on the obstacle services `names` (camera `i`: frames of
+    /// `sizes[i]`), once its node and readers are open.
+    fn start(
+        runtime: &Runtime,
+        names: &[String],
+        sizes: &[(u32, u32)],
+    ) -> Result<Self, ProcessError> {
+        let buffers = || {
+            sizes
+                .iter()
+                .map(|&(w, h)| PreparedFrame::new(w, h))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(config_err("apf"))
+        };
+        let shared = Arc::new(Shared {
+            slots: buffers()?
+                .into_iter()
+                .map(|frame| {
+                    Mutex::new(Slot {
+                        frame,
+                        ready: false,
+                        error: None,
+                    })
+                })
+                .collect(),
+            rejected: names.iter().map(|_| AtomicU64::new(0)).collect(),
+            handled: names.iter().map(|_| AtomicU64::new(0)).collect(),
+            stop: AtomicBool::new(false),
+        });
+        let work = buffers()?;
+        let (node_name, config) = (
+            format!("{}-frames", runtime.name()),
+            runtime.iceoryx2_config(),
+        );
+        let (config, names) = (config.clone(), names.to_vec());
+        let (opened, started) = mpsc::channel();
+        let thread_shared = Arc::clone(&shared);
+        let thread = std::thread::Builder::new()
+            .name("frames".into())
+            .spawn(move || match open_readers(&node_name, &config, &names) {
+                Ok((_node, readers)) => {
+                    let _ = opened.send(Ok(()));
+                    prepare_frames(&thread_shared, readers, work);
+                }
+                Err(e) => {
+                    let _ = opened.send(Err(e));
+                }
+            })
+            .map_err(|e| ProcessError::Worker(e.to_string()))?;
+        match started.recv() {
+            Ok(Ok(())) => Ok(Self {
+                shared,
+                thread: Some(thread),
+            }),
+            Ok(Err(e)) => Err(e.into()),
+            Err(_) => Err(ProcessError::Worker(
+                "the frame worker thread ended before its ports were open".into(),
+            )),
+        }
+    }
+}
+
+impl Drop for FrameWorker {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
+/// The worker's node (named `node_name`) and a reader of each obstacle service of `names`.
+fn open_readers(
+    node_name: &str,
+    config: &Config,
+    names: &[String],
+) -> Result<(Node<ipc::Service>, Vec<LatestFrameReader<u16>>), RuntimeInitError> {
+    let node = create_node(node_name, config)?;
+    let readers = names
+        .iter()
+        .map(|name| LatestFrameReader::new(&node, name, dapf_runtime::Trust::Siblings))
+        .collect::<Result<_, _>>()?;
+    Ok((node, readers))
+}
+
+/// The worker's loop until told to stop: every [`FRAME_POLL_NS`], each camera's newest
+/// frame, if new, prepared into `work` and swapped into its slot.
+fn prepare_frames(
+    shared: &Shared,
+    mut readers: Vec<LatestFrameReader<u16>>,
+    mut work: Vec<PreparedFrame>,
+) {
+    let mut next = monotonic_ns();
+    while !shared.stop.load(Ordering::Relaxed) {
+        for (i, reader) in readers.iter_mut().enumerate() {
+            let fresh = reader.poll();
+            shared.rejected[i].store(reader.rejected(), Ordering::Relaxed);
+            let Some((header, pixels)) = reader.latest().filter(|_| fresh) else {
+                continue;
+            };
+            let seq = header.header.seq;
+            let prepared = prepare_frame(header, pixels, &mut work[i]);
+            // A poisoned slot (the control loop panicked) ends nothing here: the process
+            // is on its way out.
+            let mut slot = shared.slots[i].lock().unwrap_or_else(|e| e.into_inner());
+            match prepared {
+                Ok(()) => {
+                    // What the slot held (a frame never taken in, or the buffer of an
+                    // older one) is the next frame's buffer.
+                    std::mem::swap(&mut slot.frame, &mut work[i]);
+                    slot.ready = true;
+                    slot.error = None;
+                }
+                Err(e) => {
+                    slot.ready = false;
+                    slot.error = Some(e);
+                }
+            }
+            // Said once the slot is free again.
+            drop(slot);
+            shared.handled[i].store(seq + 1, Ordering::Release);
+        }
+        next += FRAME_POLL_NS;
+        let now = monotonic_ns();
+        // After a long stall, poll again now rather than catch up.
+        next = next.max(now);
+        sleep_until_ns(next);
     }
 }
 

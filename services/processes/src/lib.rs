@@ -52,6 +52,9 @@ pub enum ProcessError {
     /// The cameras of `[camera]` / `[cameras.*]`, or the `--camera` argument, are wrong.
     #[error("{0}")]
     Cameras(dapf_config::SchemaError),
+    /// A thread of the process could not be started.
+    #[error("thread: {0}")]
+    Worker(String),
     /// The hardware backend failed at shutdown.
     #[error("driver backend: {0}")]
     Backend(#[from] dapf_driver::BackendError),

@@ -86,15 +86,33 @@ fn runtime(name: &str, prefix: &str, config: &Config) -> Runtime {
 /// Per driver cycle: (q, dq, dq_cmd, q_dot_rep), as the runner records them.
 type Row = ([f64; 6], [f64; 6], [f64; 6], [f64; 6]);
 
+/// Where the APF shell prepares its obstacle frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Frames {
+    /// In the cycle ([`ApfProcess::inline`]).
+    Inline,
+    /// In its frame worker thread ([`ApfProcess::new`], what the process runs): each
+    /// frame is waited for until the worker has handed it over, so that the next cycle
+    /// takes it in, as the runner does.
+    Worker,
+}
+
 /// The shells over iceoryx2 on the runner's schedule.
-fn shells(spec: &RunSpec, prefix: &str) -> Vec<Row> {
+fn shells(spec: &RunSpec, prefix: &str, frames_at: Frames) -> Vec<Row> {
     let config = config_of(spec);
     let mut rt_driver = runtime("driver", prefix, &config);
     let mut rt_apf = runtime("apf", prefix, &config);
     let mut rt_camera = runtime("camera", prefix, &config);
     let mut rt_segmentation = runtime("segmentation", prefix, &config);
     let mut driver = DriverProcess::new(&rt_driver).unwrap();
-    let mut apf = ApfProcess::new(&rt_apf).unwrap();
+    let mut apf = match frames_at {
+        Frames::Inline => ApfProcess::inline(&rt_apf).unwrap(),
+        Frames::Worker => ApfProcess::new(&rt_apf).unwrap(),
+    };
+    let mut obstacles = rt_apf
+        .frame_reader::<u16>(dapf_ipc_types::services::SCENE_OBSTACLES)
+        .unwrap();
+    let mut handed_over = 0;
     let mut camera = CameraProcess::new(&rt_camera, "").unwrap();
     let mut segmentation = SegmentationProcess::new(&rt_segmentation, "").unwrap();
 
@@ -134,12 +152,28 @@ fn shells(spec: &RunSpec, prefix: &str) -> Vec<Row> {
                 .cycle_at(stamp, frames, |c| segmentation.step(c))
                 .unwrap();
             frames += 1;
+            obstacles.poll();
+            let published = obstacles.latest().map(|(h, _)| h.header.seq);
+            if frames_at == Frames::Worker && published.is_some() {
+                let waited = std::time::Instant::now();
+                while apf.frame_handled(0) != published {
+                    assert!(
+                        waited.elapsed().as_secs() < 10,
+                        "the frame worker never handled frame {published:?}"
+                    );
+                    std::thread::sleep(std::time::Duration::from_micros(100));
+                }
+                handed_over += 1;
+            }
         }
     }
     assert!(
         probes[0] > 0 && probes[1] > 0,
         "steps with something within ρ and with nothing: {probes:?}"
     );
+    if frames_at == Frames::Worker {
+        assert!(handed_over > 50, "{handed_over} frames handed over");
+    }
     rows
 }
 
@@ -163,10 +197,19 @@ fn probe_of(rt: &Runtime, apf: &ApfProcess, rho: f64) -> bool {
 }
 
 fn check(controller: ControllerKind, resize: Option<(u32, u32)>, prefix: &str) {
+    check_frames(controller, resize, prefix, Frames::Inline);
+}
+
+fn check_frames(
+    controller: ControllerKind,
+    resize: Option<(u32, u32)>,
+    prefix: &str,
+    frames_at: Frames,
+) {
     let spec = short_holding(controller, resize, 0);
     let trace = Runner::new(&spec).unwrap().run(|_| {}).unwrap();
     let prefix = format!("dapf-lockstep-{}-{prefix}-", std::process::id());
-    let expected = shells(&spec, &prefix);
+    let expected = shells(&spec, &prefix, frames_at);
     // Every shell and node is gone: the instance's management segment goes too, so the test
     // leaves nothing in /dev/shm.
     let iox = dapf_runtime::iceoryx2_config(&prefix).unwrap();
@@ -199,6 +242,13 @@ fn the_shells_over_iceoryx2_give_the_runners_trace_dapf() {
 #[test]
 fn the_shells_over_iceoryx2_give_the_runners_trace_dls() {
     check(ControllerKind::Dls, None, "dls");
+}
+
+/// The frame worker thread of the process (frames prepared off the control path and
+/// swapped in) takes in the same frames as the cycle does inline, with the same result.
+#[test]
+fn the_frame_worker_gives_the_runners_trace() {
+    check_frames(ControllerKind::Dapf, None, "worker", Frames::Worker);
 }
 
 /// A frame size other than 640 × 480 reaches every stage from the configuration alike, in

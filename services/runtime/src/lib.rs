@@ -393,6 +393,22 @@ pub trait Stage {
     }
 }
 
+/// An iceoryx2 node named `name` in the instance of `config`, with iceoryx2's own signal
+/// handling off (the runtime installs its own): the node of a [`Runtime`], or of a thread
+/// of the process that needs ports of its own (iceoryx2's `ipc` ports stay on the thread
+/// that made them).
+pub fn create_node(name: &str, config: &Config) -> Result<Node<ipc::Service>, RuntimeInitError> {
+    NodeBuilder::new()
+        .name(&NodeName::new(name).map_err(|e| RuntimeInitError::Env {
+            var: env::NAME,
+            reason: format!("{name:?} is not a node name: {e:?}"),
+        })?)
+        .config(config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(RuntimeInitError::Node)
+}
+
 /// The runtime of one process: node, heartbeat, live configuration, logging.
 pub struct Runtime {
     name: String,
@@ -435,17 +451,7 @@ impl Runtime {
             tracing::warn!("{message}; running without it");
         }
         let iox_config = iceoryx2_config(&options.iceoryx2_prefix)?;
-        let node = NodeBuilder::new()
-            .name(
-                &NodeName::new(&options.name).map_err(|e| RuntimeInitError::Env {
-                    var: env::NAME,
-                    reason: format!("not a node name: {e:?}"),
-                })?,
-            )
-            .config(&iox_config)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(RuntimeInitError::Node)?;
+        let node = create_node(&options.name, &iox_config)?;
         let health_service =
             open_service::<ipc::Service, Health>(&node, &services::health_service(&options.name))?;
         let health_publisher = create_publisher(&health_service)?;

@@ -23,13 +23,16 @@ pub struct CameraFrame {
 /// `camera.source` and its frame counter.
 ///
 /// Scenario time — where the scripted operator is — advances one frame period per frame:
-/// frame `seq` shows the scene at `t = (seq − 1) / rate_hz`, stamped with the cycle's
-/// start (its exposure time). So a frame's sequence number and stamp tie scenario time to
-/// the clock, and an observer knows where the operator was in every frame.
+/// frame `seq` shows the scene at `t = (seq − 1) / rate_hz + phase`, stamped with the
+/// cycle's start (its exposure time). So a frame's sequence number and stamp tie scenario
+/// time to the clock, and an observer knows where the operator was in every frame. The
+/// phase ([`CameraCycle::phased`], 0 by default) is where the camera's frames fall in its
+/// period ([`crate::frame_phase_ns`]): cameras whose frames interleave show one scene.
 #[derive(Debug)]
 pub struct CameraCycle {
     source: CameraSource,
     rate_hz: f64,
+    phase_s: f64,
     seq: u64,
 }
 
@@ -46,8 +49,17 @@ impl CameraCycle {
         Ok(Self {
             source: CameraSource::new(cfg, model, body)?,
             rate_hz: cfg.rate_hz,
+            phase_s: 0.0,
             seq: 0,
         })
+    }
+
+    /// The cycle of a camera whose frames are taken `phase_ns` after the multiples of its
+    /// period ([`crate::frame_phase_ns`]): its scenario time starts at that phase.
+    #[must_use]
+    pub fn phased(mut self, phase_ns: u64) -> Self {
+        self.phase_s = phase_ns as f64 * 1e-9;
+        self
     }
 
     /// Pixels of a frame (`width × height`; colour has three bytes per pixel).
@@ -83,7 +95,7 @@ impl CameraCycle {
         color: &mut [u8],
     ) -> Result<CameraFrame, CameraStepError> {
         let q = joints.map(|js| first6(&js.position));
-        let t_s = self.seq as f64 / self.rate_hz;
+        let t_s = self.seq as f64 / self.rate_hz + self.phase_s;
         let info = self
             .source
             .step(t_s, q.as_ref(), FrameOut::new(depth, color))?;

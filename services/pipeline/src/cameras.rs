@@ -50,6 +50,17 @@ impl NamedCamera {
     }
 }
 
+/// When camera `index` of `count` takes its frames, within its frame period of
+/// `period_ns`: at `index / count` of the period (ns after a multiple of the period on the
+/// monotonic clock). The cameras' frames interleave instead of arriving together: the APF
+/// gets a new view `count` times per period, and the camera and segmentation processes of
+/// different cameras do not compete for the cores at the same moment. The scenario runner
+/// stamps its frames alike.
+#[must_use]
+pub fn frame_phase_ns(index: usize, count: usize, period_ns: u64) -> u64 {
+    period_ns * index as u64 / count.max(1) as u64
+}
+
 /// `table` with `over` laid over it: keys of `over` replace those of `table`, tables are
 /// merged key by key (so `[cameras.back.noise] seed = 1` keeps the shared noise's σ).
 fn overlay(table: &Table, over: &Table) -> Table {

@@ -2,9 +2,13 @@
 //! `camera.rate_hz`, rendering (simulation) or reading (replay) one depth + colour frame
 //! straight into loaned `camera/depth` and `camera/color` shared-memory samples (camera
 //! `<name>` of `[cameras.*]`: `camera/<name>/depth`, `camera/<name>/color`), the robot drawn at the
-//! latest `robot/joint_state`. Frame `seq` shows the scene at `t = (seq − 1) / rate_hz`,
-//! stamped with the cycle's start (the exposure time); the health probe is `t`, s. The
-//! heartbeat's frames are the frames sent.
+//! latest `robot/joint_state`. Frame `seq` shows the scene at `t = (seq − 1) / rate_hz`
+//! (plus the camera's phase), stamped with the cycle's start (the exposure time); the
+//! health probe is `t`, s. The heartbeat's frames are the frames sent.
+//!
+//! With several cameras, camera `i` of `n` takes its frames `i/n` of a frame period after
+//! the multiples of the period on the monotonic clock
+//! ([`dapf_pipeline::frame_phase_ns`]): the cameras' frames interleave.
 //!
 //! With `camera.source = "mcap"` the process polls every [`MCAP_POLL_PERIOD_NS`] and sends
 //! each recorded frame when it is due (its recorded timing, `camera.mcap.speed`), keeping
@@ -25,6 +29,8 @@ use crate::{config_err, robot, ProcessError};
 /// `camera/color`.
 pub struct CameraProcess {
     rate_hz: f64,
+    /// Where its frames fall in the period ([`dapf_pipeline::frame_phase_ns`]).
+    phase_ns: u64,
     cycle: CameraCycle,
     depth: Publisher<ipc::Service, [u16], FrameHeader>,
     color: Publisher<ipc::Service, [u8], FrameHeader>,
@@ -45,6 +51,11 @@ impl Stage for CameraProcess {
         } else {
             period_ns(self.rate_hz)
         }
+    }
+
+    fn phase_ns(&self) -> Option<u64> {
+        // A replay is timed by its recording.
+        self.replay.is_none().then_some(self.phase_ns)
     }
 
     fn deadline(&self) -> Deadline {
@@ -114,6 +125,10 @@ impl CameraProcess {
     /// [`ProcessError`] naming the section or port that failed.
     pub fn new(runtime: &Runtime, camera: &str) -> Result<Self, ProcessError> {
         let own = crate::camera_named(runtime, camera)?;
+        let all = crate::cameras(runtime)?;
+        let index = all.iter().position(|c| c.name == own.name).unwrap_or(0);
+        let phase_ns =
+            dapf_pipeline::frame_phase_ns(index, all.len(), period_ns(own.config.rate_hz));
         let services = own.services();
         let mut cfg = own.config;
         // Relative replay paths are relative to the configuration file.
@@ -128,7 +143,10 @@ impl CameraProcess {
         let (model, body) = robot(runtime)?;
         Ok(Self {
             rate_hz: cfg.rate_hz,
-            cycle: CameraCycle::new(&cfg, &model, &body).map_err(config_err("camera"))?,
+            phase_ns,
+            cycle: CameraCycle::new(&cfg, &model, &body)
+                .map_err(config_err("camera"))?
+                .phased(phase_ns),
             depth: runtime.frame_publisher(&services.depth, cfg.width, cfg.height)?,
             color: runtime.frame_publisher(&services.color, cfg.width, cfg.height)?,
             joints: runtime.reader(dapf_ipc_types::services::ROBOT_JOINT_STATE)?,

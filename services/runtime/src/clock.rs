@@ -56,6 +56,20 @@ impl PeriodicClock {
         }
     }
 
+    /// A clock with period `period_ns` (at least 1 µs) whose ticks fall `phase_ns` after
+    /// the multiples of the period on the monotonic clock, the first one at or after now:
+    /// processes that share a period keep a fixed offset between their ticks.
+    #[must_use]
+    pub fn with_phase(period_ns: u64, phase_ns: u64) -> Self {
+        let period_ns = period_ns.max(1_000);
+        let (now, phase) = (monotonic_ns(), phase_ns % period_ns);
+        let base = now - now % period_ns + phase;
+        Self {
+            period_ns,
+            next_ns: if base < now { base + period_ns } else { base },
+        }
+    }
+
     /// The period, ns.
     #[must_use]
     pub fn period_ns(&self) -> u64 {
@@ -122,6 +136,20 @@ mod tests {
             assert!(tick.release_ns > last.release_ns);
             assert!(monotonic_ns() >= tick.release_ns);
             last = tick;
+        }
+    }
+
+    #[test]
+    fn a_phased_clock_ticks_at_its_offset_from_the_multiples_of_its_period() {
+        for phase in [0, 1_000_000, 2_999_999, 7_000_000] {
+            let before = monotonic_ns();
+            let mut clock = PeriodicClock::with_phase(3_000_000, phase);
+            assert!(clock.next_release_ns() >= before);
+            assert!(clock.next_release_ns() < before + 3_000_000 + 1);
+            for _ in 0..3 {
+                let tick = clock.wait();
+                assert_eq!(tick.release_ns % 3_000_000, phase % 3_000_000, "{phase}");
+            }
         }
     }
 

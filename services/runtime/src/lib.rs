@@ -375,6 +375,13 @@ pub trait Stage {
         Deadline::Period
     }
 
+    /// Where the cycles fall within the period: `Some(phase)` puts them `phase` ns after
+    /// the multiples of the period on the monotonic clock ([`PeriodicClock::with_phase`]);
+    /// the default, `None`, starts the first cycle at once.
+    fn phase_ns(&self) -> Option<u64> {
+        None
+    }
+
     /// Applies a new live configuration (TOML of stage sections, see
     /// `dapf_config::Config::live_toml`); an error keeps the previous values.
     fn apply_live(&mut self, toml: &str) -> Result<(), StageError> {
@@ -672,7 +679,10 @@ impl Runtime {
     /// healthy and unhealthy; then the stage's shutdown
     /// and a last heartbeat saying stopped.
     pub fn run<S: Stage>(&mut self, stage: &mut S) -> Result<(), RunError> {
-        let mut clock = PeriodicClock::new(stage.period_ns());
+        let mut clock = match stage.phase_ns() {
+            Some(phase) => PeriodicClock::with_phase(stage.period_ns(), phase),
+            None => PeriodicClock::new(stage.period_ns()),
+        };
         let deadline = stage.deadline();
         let mut index = 0;
         loop {

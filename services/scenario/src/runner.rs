@@ -36,7 +36,8 @@ use dapf_driver::{DriveMode, SimBackend, Task};
 use dapf_ipc_types::{ApfCommand, FrameHeader, JointState};
 use dapf_kinematics::{forward_kinematics, tcp_jacobian, DecoupledModel, Model, Workspace};
 use dapf_pipeline::{
-    load_body, load_model, period_ns, ApfCycle, CameraCycle, DriverCycle, SegmentationCycle,
+    frame_phase_ns, load_body, load_model, period_ns, ApfCycle, CameraCycle, DriverCycle,
+    SegmentationCycle,
 };
 use dapf_report::{Mode, RunMeta, Sample, Trace};
 use dapf_scene::{min_separation, RobotBody};
@@ -107,6 +108,8 @@ struct View {
     camera: CameraCycle,
     segmentation: SegmentationCycle,
     period_ns: u64,
+    /// Where its frames fall in the period ([`frame_phase_ns`]).
+    phase_ns: u64,
     /// Frames taken so far.
     frame_index: u64,
     depth: Vec<u16>,
@@ -212,14 +215,19 @@ impl Runner {
         let delay = s.scenario.perception_delay_frames as usize;
         let views = cameras
             .iter()
-            .map(|c| {
+            .enumerate()
+            .map(|(index, c)| {
                 let pixels = c.pixels();
+                // The cameras' frames interleave, as the camera processes' do.
+                let phase_ns = frame_phase_ns(index, cameras.len(), period_ns(c.rate_hz));
                 Ok(View {
                     camera: CameraCycle::new(c, &model, &body)
-                        .map_err(|e| stage_err("camera")(&e))?,
+                        .map_err(|e| stage_err("camera")(&e))?
+                        .phased(phase_ns),
                     segmentation: SegmentationCycle::new(&s.segmentation, c, &model, &body)
                         .map_err(|e| stage_err("segmentation")(&e))?,
                     period_ns: period_ns(c.rate_hz),
+                    phase_ns,
                     frame_index: 0,
                     depth: vec![0; pixels],
                     color: vec![0; 3 * pixels],
@@ -375,7 +383,7 @@ impl Runner {
         for index in 0..self.views.len() {
             loop {
                 let view = &self.views[index];
-                let stamp_ns = START_NS + view.frame_index * view.period_ns;
+                let stamp_ns = START_NS + view.phase_ns + view.frame_index * view.period_ns;
                 if stamp_ns > t_ns {
                     break;
                 }

@@ -9,14 +9,16 @@
 //!   known, `dapf status` shows the APF as `partial` naming the camera in use, and the
 //!   robot keeps moving; once the supervisor has restarted the camera, both are in use
 //!   again;
-//! - killing both camera processes makes the scene unknown.
+//! - killing both camera processes makes the scene unknown;
+//! - the two cameras' frames interleave, half a frame period apart, also after a restart.
 
 mod common;
 
 use std::time::{Duration, Instant};
 
-use common::system::{joint_reader, latest_reader, shipped_config_with};
+use common::system::{depth_reader, joint_reader, latest_reader, shipped_config_with};
 use common::Instance;
+use dapf_ipc_types::services::CameraServices;
 use dapf_ipc_types::{services, ApfState};
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
@@ -35,6 +37,36 @@ backoff_max_ms = 8000
 backoff_initial_ms = 4000
 backoff_max_ms = 8000
 "#;
+
+/// How far the side camera's frames fall after the front camera's, ms modulo the frame
+/// period, from the exposure stamps of ten frames of each.
+fn camera_offset_ms(prefix: &str) -> f64 {
+    let period_ns = dapf_pipeline::period_ns(30.0);
+    let phase = |name: &str| {
+        let service = CameraServices::of(name).depth;
+        let (_node, mut reader) = depth_reader(prefix, &service);
+        let (mut phases, start) = (Vec::new(), Instant::now());
+        let mut last = None;
+        while phases.len() < 10 {
+            assert!(
+                start.elapsed() < Duration::from_secs(5),
+                "{service}: no frames"
+            );
+            reader.poll();
+            if let Some((h, _)) = reader.latest() {
+                if last != Some(h.header.seq) {
+                    last = Some(h.header.seq);
+                    phases.push(h.header.stamp_ns % period_ns);
+                }
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        phases.sort_unstable();
+        phases[phases.len() / 2]
+    };
+    let (front, side) = (phase("front"), phase("side"));
+    ((side + period_ns - front) % period_ns) as f64 * 1e-6
+}
 
 fn all_healthy(status: &Value) -> bool {
     NAMES
@@ -87,6 +119,10 @@ fn one_camera_down_leaves_the_other_in_use_both_down_make_the_scene_unknown() {
         "all healthy, both cameras fused, {:.1} s after dapf start",
         started.elapsed().as_secs_f64()
     );
+    // Interleaved: the side camera (second by name) half a period after the front one.
+    let offset = camera_offset_ms(&it.prefix);
+    eprintln!("the side camera's frames {offset:.2} ms after the front camera's");
+    assert!((offset - 16.667).abs() < 2.0, "offset {offset} ms");
     let (_node, mut states) = latest_reader::<ApfState>(&it.prefix, services::APF_STATE);
     let (_jnode, mut joints) = joint_reader(&it.prefix);
     let (seen, unknown) = scene_over(&mut states, Duration::from_millis(500));
@@ -135,6 +171,9 @@ fn one_camera_down_leaves_the_other_in_use_both_down_make_the_scene_unknown() {
         "camera_front back and fused {:.1} s after the kill",
         killed.elapsed().as_secs_f64()
     );
+    let offset = camera_offset_ms(&it.prefix);
+    eprintln!("after the restart: the side camera's frames {offset:.2} ms after the front's");
+    assert!((offset - 16.667).abs() < 2.0, "offset {offset} ms");
 
     // Both down: no fresh frame, the scene is unknown.
     for name in ["camera_front", "camera_side"] {

@@ -121,6 +121,14 @@ pub fn recorder(prefix: &str, stop: Arc<AtomicBool>, frames: Option<&str>) -> Jo
     })
 }
 
+/// A latest-frame reader of the instance's depth frame service `service` (with its node).
+pub fn depth_reader(prefix: &str, service: &str) -> (Node<ipc::Service>, LatestFrameReader<u16>) {
+    let node = node(prefix);
+    let reader = LatestFrameReader::new(&node, service, Trust::Any)
+        .unwrap_or_else(|e| panic!("{service}: {e:?}"));
+    (node, reader)
+}
+
 /// A latest-joint-state reader of the instance (with its node).
 pub fn joint_reader(prefix: &str) -> (Node<ipc::Service>, LatestReader<JointState>) {
     latest_reader(prefix, services::ROBOT_JOINT_STATE)

@@ -344,8 +344,10 @@ impl Renderer {
             keep(&mut d[..r.u0], v * w);
             keep(&mut d[r.u1 + 1..], v * w + r.u1 + 1);
             for (d, &z) in d[r.u0..=r.u1].iter_mut().zip(&z[r.u0..=r.u1]) {
+                // Through i32 (the same value: it is clamped to the u16 range, and NaN gives
+                // 0 either way), which vectorises.
                 *d = if z < z_limit {
-                    (z * inv_scale + 0.5).clamp(1.0, 65535.0) as u16
+                    (z * inv_scale + 0.5).clamp(1.0, 65535.0) as i32 as u16
                 } else {
                     0
                 };
@@ -497,6 +499,22 @@ fn roots(a: f64, b: f64, k: f64) -> Option<(f64, f64)> {
     Some(if t0 <= t1 { (t0, t1) } else { (t1, t0) })
 }
 
+/// Whether [`roots`] of the same arguments has any: the same test (a NaN discriminant
+/// passes it too), without the roots.
+#[inline]
+fn has_roots(a: f64, b: f64, k: f64) -> bool {
+    let disc = b * b - a * k;
+    disc >= 0.0 || disc.is_nan()
+}
+
+/// The depth a ray sees in the interval [t_in, t_out] of a convex solid (module docs):
+/// t_in, or t_out when t_in lies before the near plane; `None` when that is not beyond it.
+#[inline]
+fn seen(t_in: f64, t_out: f64, near: f64) -> Option<f64> {
+    let t = if t_in > near { t_in } else { t_out };
+    (t > near).then_some(t)
+}
+
 /// A shape in the camera frame that rays can be cast against.
 trait Intersect {
     /// Per-row precomputation.
@@ -505,6 +523,12 @@ trait Intersect {
     fn row(&self, y: f64) -> Self::Row;
     /// The interval [t_in, t_out] of the ray (x, y, 1)·t inside the solid.
     fn interval(&self, row: &Self::Row, x: f64) -> Option<(f64, f64)>;
+    /// What the ray sees of the solid: [`seen`] of its [`interval`](Self::interval).
+    #[inline]
+    fn depth(&self, row: &Self::Row, x: f64, near: f64) -> Option<f64> {
+        let (t_in, t_out) = self.interval(row, x)?;
+        seen(t_in, t_out, near)
+    }
 }
 
 enum Solid {
@@ -638,6 +662,52 @@ impl Intersect for CapsuleCam {
         };
         Some((end(t0, |r| r.0)?, end(t1, |r| r.1)?))
     }
+
+    /// [`interval`](Self::interval) with the same arithmetic, except that where the exit
+    /// lies on an end sphere its depth is computed only when t_in is before the near plane
+    /// (else only whether the ray meets that sphere matters): one square root and two
+    /// divisions fewer for most rays that leave through a cap.
+    #[inline]
+    fn depth(&self, row: &CapsuleRow, x: f64, near: f64) -> Option<f64> {
+        let dd = x * x + row.dd;
+        let dw = x * self.w.x + row.dw;
+        let perp = dd - dw * dw;
+        if perp <= 1e-12 * dd {
+            let (t_in, t_out) = self.interval(row, x)?;
+            return seen(t_in, t_out, near);
+        }
+        let da = x * self.a.x + row.da;
+        let db = da + self.len * dw;
+        let de = x * self.e_perp.x + row.de;
+        let (t0, t1) = roots(perp, -de, self.k_cyl)?;
+        let s0 = dw * t0 + self.e_w;
+        let t_in = if s0 < 0.0 {
+            roots(dd, da, self.k_a)?.0
+        } else if s0 > self.len {
+            roots(dd, db, self.k_b)?.0
+        } else {
+            t0
+        };
+        let s1 = dw * t1 + self.e_w;
+        if t_in > near {
+            let exits = if s1 < 0.0 {
+                has_roots(dd, da, self.k_a)
+            } else if s1 > self.len {
+                has_roots(dd, db, self.k_b)
+            } else {
+                true
+            };
+            return exits.then_some(t_in);
+        }
+        let t_out = if s1 < 0.0 {
+            roots(dd, da, self.k_a)?.1
+        } else if s1 > self.len {
+            roots(dd, db, self.k_b)?.1
+        } else {
+            t1
+        };
+        seen(t_in, t_out, near)
+    }
 }
 
 /// A box in the camera frame, intersected in its own frame.
@@ -734,15 +804,11 @@ impl Rays<'_> {
             let row = solid.row(self.y[v]);
             let start = v * target.width;
             let mut visit = |u: usize| {
-                let Some((t_in, t_out)) = solid.interval(&row, self.x[u]) else {
+                let Some(t) = solid.depth(&row, self.x[u], near) else {
                     return false;
                 };
-                let t = if t_in > near { t_in } else { t_out };
-                let hit = t > near;
-                if hit {
-                    target.write(start + u, t);
-                }
-                hit
+                target.write(start + u, t);
+                true
             };
             let Some(first) = search(guess, rect.u0, rect.u1, &mut visit) else {
                 continue;

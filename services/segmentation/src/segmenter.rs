@@ -588,8 +588,9 @@ impl Segmenter {
         // (u16::MAX beyond the ROI) is what the image holds there once 0 reads u16::MAX.
         let roi = drawn.grow(self.config.robot.dilate_px as usize, w, h);
         for row in roi.rows(w) {
-            for d in depth[row].iter_mut().filter(|d| **d == 0) {
-                *d = u16::MAX;
+            // Without a branch, so it vectorises.
+            for d in &mut depth[row] {
+                *d = if *d == 0 { u16::MAX } else { *d };
             }
         }
         self.robot_roi = Some(roi);
@@ -688,10 +689,26 @@ impl Segmenter {
                     static_area[l as usize] += u32::from(run >= frames);
                 }
             } else {
-                // Labels come in runs: one addition per run.
+                // Labels come in runs: one addition per run, one test per block within
+                // a run.
                 let mut current = labels[0];
                 let mut length = 0;
-                for &l in labels {
+                let blocks = labels.chunks_exact(BLOCK);
+                let tail = blocks.remainder();
+                for block in blocks {
+                    if block.iter().fold(0, |a, &l| a | (l ^ current)) == 0 {
+                        length += BLOCK as u32;
+                        continue;
+                    }
+                    for &l in block {
+                        if l != current {
+                            area[current as usize] += length;
+                            (current, length) = (l, 0);
+                        }
+                        length += 1;
+                    }
+                }
+                for &l in tail {
                     if l != current {
                         area[current as usize] += length;
                         (current, length) = (l, 0);
@@ -712,10 +729,21 @@ impl Segmenter {
             };
         }
         value[0] = 0;
+        // The opened mask is 255 exactly where the label is not 0: only other values, and
+        // only blocks with a region, change it.
+        if value[1..].iter().all(|&v| v == 255) {
+            return Ok(Some(roi));
+        }
         let mask = mask.data_typed_mut::<u8>()?;
         for row in roi.rows(w) {
-            for (p, &l) in mask[row.clone()].iter_mut().zip(&labels[row]) {
-                *p = value[l as usize];
+            let pixels = mask[row.clone()].chunks_mut(BLOCK);
+            for (p, l) in pixels.zip(labels[row].chunks(BLOCK)) {
+                if l.iter().fold(0, |a, &l| a | l) == 0 {
+                    continue;
+                }
+                for (p, &l) in p.iter_mut().zip(l) {
+                    *p = value[l as usize];
+                }
             }
         }
         Ok(Some(roi))
@@ -737,20 +765,137 @@ struct CuePixels<'a> {
     anchor: &'a mut [u16],
 }
 
+/// Pixels per block of [`cues`]: a block of one colour is classified once.
+const BLOCK: usize = 16;
+
 /// The per-pixel cues, for the cues used (`OP` operator colour, `WC` workpiece colour,
 /// `BG` background model; the masks of unused cues are left alone): robot and unmeasured
 /// pixels are cleared from every mask, operator pixels from the others; `foreground`
 /// (MOG2's output on entry) updates the static runs and is cleared during the warm-up.
 /// Returns the robot pixels.
+///
+/// Works in blocks of [`BLOCK`] pixels. A block whose pixels all have one colour (most
+/// blocks of a rendered image) classifies it once; if that colour is in no range and the
+/// background model is off, the block only clears its colour masks and counts its robot
+/// pixels. Any other block classifies pixel by pixel.
 fn cues<const OP: bool, const WC: bool, const BG: bool>(
-    px: CuePixels<'_>,
+    mut px: CuePixels<'_>,
     mut colour: ColourTest,
     margin_units: u32,
     tolerance: i32,
     warming_up: bool,
 ) -> u32 {
     let n = px.depth.len();
-    let (near, color) = (&px.robot_near[..n], px.color);
+    let rule = CueRule {
+        margin_units,
+        tolerance,
+        warming_up,
+    };
+    // Whole blocks have a constant length, so their loops can be unrolled.
+    let whole = n - n % BLOCK;
+    let mut robot_px = 0u32;
+    for start in (0..whole).step_by(BLOCK) {
+        robot_px += cue_range::<OP, WC, BG>(&mut px, &mut colour, rule, start..start + BLOCK);
+    }
+    if whole < n {
+        robot_px += cue_range::<OP, WC, BG>(&mut px, &mut colour, rule, whole..n);
+    }
+    robot_px
+}
+
+/// [`cues`] on the pixels `at` (at most a few blocks' worth for the fast path to apply).
+#[inline(always)]
+fn cue_range<const OP: bool, const WC: bool, const BG: bool>(
+    px: &mut CuePixels<'_>,
+    colour: &mut ColourTest,
+    rule: CueRule,
+    at: std::ops::Range<usize>,
+) -> u32 {
+    let rows = &px.robot_rows;
+    let block = CueBlock {
+        depth: &px.depth[at.clone()],
+        robot_near: &px.robot_near[at.clone()],
+        robot: at.start < rows.end && rows.start < at.end,
+        operator: &mut px.operator[at.clone()],
+        workpiece: &mut px.workpiece[at.clone()],
+        foreground: &mut px.foreground[at.clone()],
+        run: &mut px.run[at.clone()],
+        anchor: &mut px.anchor[at.clone()],
+    };
+    if OP || WC {
+        let bgr = &px.color[3 * at.start..3 * at.end];
+        if one_colour(bgr) {
+            let bits = colour.classify(&bgr[..3]);
+            if bits == 0 && !BG {
+                // In no range (most blocks): the colour masks are 0 whatever the depth.
+                if OP {
+                    block.operator.fill(0);
+                }
+                if WC {
+                    block.workpiece.fill(0);
+                }
+                return if block.robot {
+                    robot_pixels(block.depth, block.robot_near, rule.margin_units)
+                } else {
+                    0
+                };
+            }
+            cue_block::<OP, WC, BG>(block, rule, |_| bits)
+        } else {
+            cue_block::<OP, WC, BG>(block, rule, |j| colour.classify(&bgr[3 * j..3 * j + 3]))
+        }
+    } else {
+        cue_block::<OP, WC, BG>(block, rule, |_| 0)
+    }
+}
+
+/// The pixels of a block that [`is_robot`] tells are robot.
+#[inline(always)]
+fn robot_pixels(depth: &[u16], robot_near: &[u16], margin_units: u32) -> u32 {
+    depth
+        .iter()
+        .zip(robot_near)
+        .map(|(&d, &near)| u32::from(is_robot(d, near, margin_units)))
+        .sum()
+}
+
+/// Whether the BGR pixels `bgr` all have one colour (each equals the one before it).
+#[inline(always)]
+fn one_colour(bgr: &[u8]) -> bool {
+    bgr[3..].iter().zip(bgr).fold(0, |a, (x, y)| a | (x ^ y)) == 0
+}
+
+/// One block of [`cues`]' pixels, of equal length.
+struct CueBlock<'a> {
+    depth: &'a [u16],
+    robot_near: &'a [u16],
+    /// Whether the block meets the rows where `robot_near` may be below `u16::MAX`.
+    robot: bool,
+    operator: &'a mut [u8],
+    workpiece: &'a mut [u8],
+    foreground: &'a mut [u8],
+    run: &'a mut [u16],
+    anchor: &'a mut [u16],
+}
+
+/// The per-frame constants of [`cues`].
+#[derive(Clone, Copy)]
+struct CueRule {
+    margin_units: u32,
+    tolerance: i32,
+    warming_up: bool,
+}
+
+/// [`cues`] on one block; `classify(j)` gives the [`ColourTest::classify`] bits of pixel
+/// `j`, asked only for measured, non-robot pixels. Returns the block's robot pixels.
+#[inline(always)]
+fn cue_block<const OP: bool, const WC: bool, const BG: bool>(
+    px: CueBlock<'_>,
+    rule: CueRule,
+    mut classify: impl FnMut(usize) -> u8,
+) -> u32 {
+    let n = px.depth.len();
+    let near = &px.robot_near[..n];
     let (op, wc, fg) = (
         &mut px.operator[..n],
         &mut px.workpiece[..n],
@@ -759,15 +904,11 @@ fn cues<const OP: bool, const WC: bool, const BG: bool>(
     let (run, anchor) = (&mut px.run[..n], &mut px.anchor[..n]);
     let mut robot_px = 0u32;
     for (i, &d) in px.depth.iter().enumerate() {
-        let robot = px.robot_rows.contains(&i) && is_robot(d, near[i], margin_units);
+        let robot = px.robot && is_robot(d, near[i], rule.margin_units);
         robot_px += u32::from(robot);
         let valid = d != 0 && !robot;
         // The colour of a pixel that is no cue's candidate does not matter.
-        let in_range = if (OP || WC) && valid {
-            colour.classify(&color[3 * i..3 * i + 3])
-        } else {
-            0
-        };
+        let in_range = if (OP || WC) && valid { classify(i) } else { 0 };
         let operator = OP && in_range & IN_OPERATOR != 0;
         if OP {
             op[i] = if operator { 255 } else { 0 };
@@ -780,17 +921,23 @@ fn cues<const OP: bool, const WC: bool, const BG: bool>(
             };
         }
         if BG {
+            // A static run goes on while the depth stays within `tolerance` of where it
+            // started, restarts elsewhere, ends off the foreground.
             let foreground = valid && !operator && fg[i] != 0;
-            let (run, anchor) = (&mut run[i], &mut anchor[i]);
-            if !foreground {
-                *run = 0;
-            } else if *run > 0 && (i32::from(d) - i32::from(*anchor)).abs() <= tolerance {
-                *run = run.saturating_add(1);
+            let goes_on = foreground
+                && run[i] > 0
+                && (i32::from(d) - i32::from(anchor[i])).abs() <= rule.tolerance;
+            anchor[i] = if foreground && !goes_on { d } else { anchor[i] };
+            run[i] = if goes_on {
+                run[i].saturating_add(1)
             } else {
-                *anchor = d;
-                *run = 1;
-            }
-            fg[i] = if foreground && !warming_up { 255 } else { 0 };
+                u16::from(foreground)
+            };
+            fg[i] = if foreground && !rule.warming_up {
+                255
+            } else {
+                0
+            };
         }
     }
     robot_px
@@ -882,31 +1029,62 @@ fn bounds<T>(pixels: &[T], w: usize) -> Option<Roi>
 where
     T: Copy + Default + PartialEq + std::ops::BitOr<Output = T>,
 {
-    let zero = T::default();
     let mut out: Option<Roi> = None;
     for (y, row) in pixels.chunks_exact(w).enumerate() {
-        // Branch-free, so it vectorises; most rows are empty.
-        if row.iter().fold(zero, |a, &p| a | p) == zero {
+        // Most rows are empty.
+        if !any_set(row) {
             continue;
         }
-        let x0 = row.iter().position(|&p| p != zero).unwrap_or(0);
-        let x1 = row.iter().rposition(|&p| p != zero).map_or(w, |x| x + 1);
-        out = Some(match out {
-            None => Roi {
-                x0,
-                y0: y,
-                x1,
-                y1: y + 1,
-            },
-            Some(r) => Roi {
-                x0: r.x0.min(x0),
-                y0: r.y0,
-                x1: r.x1.max(x1),
-                y1: y + 1,
-            },
+        // Starts empty; only the columns outside the box so far can widen it.
+        let r = out.get_or_insert(Roi {
+            x0: w,
+            y0: y,
+            x1: 0,
+            y1: y,
         });
+        r.y1 = y + 1;
+        if let Some(x) = first_set(&row[..r.x0]) {
+            r.x0 = x;
+        }
+        if let Some(x) = last_set(&row[r.x1..]) {
+            r.x1 += x + 1;
+        }
     }
     out
+}
+
+/// Whether any pixel is non-zero; branch-free, so it vectorises.
+#[inline]
+fn any_set<T>(pixels: &[T]) -> bool
+where
+    T: Copy + Default + PartialEq + std::ops::BitOr<Output = T>,
+{
+    pixels.iter().fold(T::default(), |a, &p| a | p) != T::default()
+}
+
+/// The first non-zero pixel of `row`, skipping whole zero blocks of [`BLOCK`] pixels.
+fn first_set<T>(row: &[T]) -> Option<usize>
+where
+    T: Copy + Default + PartialEq + std::ops::BitOr<Output = T>,
+{
+    let mut blocks = row.chunks_exact(BLOCK);
+    let tail = row.len() - blocks.remainder().len();
+    let from = blocks.position(any_set).map_or(tail, |k| k * BLOCK);
+    let x = row[from..].iter().position(|&p| p != T::default())?;
+    Some(from + x)
+}
+
+/// The last non-zero pixel of `row`, skipping whole zero blocks of [`BLOCK`] pixels.
+fn last_set<T>(row: &[T]) -> Option<usize>
+where
+    T: Copy + Default + PartialEq + std::ops::BitOr<Output = T>,
+{
+    let mut blocks = row.rchunks_exact(BLOCK);
+    let head = blocks.remainder().len();
+    let to = blocks
+        .position(any_set)
+        .map_or(head, |k| row.len() - k * BLOCK);
+    row[..to].iter().rposition(|&p| p != T::default())
 }
 
 /// [`ColourTest::classify`] bits.

@@ -904,6 +904,47 @@ mod tests {
         Camera::new(intrinsics, Frame::identity(), 0.001).unwrap()
     }
 
+    /// The capsule's shortcut depth (the exit cap's depth computed only when it is seen)
+    /// is what the full interval gives: random capsules around and across the near plane,
+    /// rays through and past them (cap, cylinder and grazing exits).
+    #[test]
+    fn a_capsule_depth_is_what_its_interval_sees() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let near = 0.2;
+        let (mut hits, mut through_near, mut misses) = (0, 0, 0);
+        for _ in 0..2_000 {
+            let mut point = || {
+                V3::new(
+                    rng.random_range(-0.6..0.6),
+                    rng.random_range(-0.6..0.6),
+                    rng.random_range(-0.3..2.5),
+                )
+            };
+            let (a, b) = (point(), point());
+            let r = rng.random_range(0.02..0.4);
+            let capsule = CapsuleCam::new(a, b, r);
+            for _ in 0..50 {
+                let (x, y) = (rng.random_range(-0.8..0.8), rng.random_range(-0.8..0.8));
+                let row = capsule.row(y);
+                let interval = capsule.interval(&row, x);
+                let expected = interval.and_then(|(t_in, t_out)| seen(t_in, t_out, near));
+                let got = capsule.depth(&row, x, near);
+                assert_eq!(
+                    got.map(f64::to_bits),
+                    expected.map(f64::to_bits),
+                    "a {a:?} b {b:?} r {r} ray ({x}, {y})"
+                );
+                match (got, interval) {
+                    (Some(_), Some((t_in, _))) if t_in <= near => through_near += 1,
+                    (Some(_), _) => hits += 1,
+                    (None, _) => misses += 1,
+                }
+            }
+        }
+        assert!(hits > 1_000 && through_near > 100 && misses > 1_000);
+    }
+
     #[test]
     fn a_frame_after_others_is_the_frame_alone() {
         let camera = camera();

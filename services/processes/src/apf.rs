@@ -17,7 +17,8 @@
 //!
 //! The frame update stays off the control path. A frame worker thread, with its own
 //! iceoryx2 node (`<name>-frames`) and obstacle readers, looks for new frames every
-//! [`FRAME_POLL_NS`] and prepares each one ([`dapf_pipeline::prepare_frame`], 0.2–0.35 ms
+//! [`FRAME_POLL_NS`] and prepares each one (on normal scheduling, whatever real-time
+//! priority the control loop has) ([`dapf_pipeline::prepare_frame`], 0.2–0.35 ms
 //! for 640×480) into a buffer of its own; it then swaps it into the camera's slot. A
 //! control cycle takes in what the slots hold by swapping once more (O(1): no copy, no
 //! allocation, and a slot the worker holds at that moment waits for the next cycle). Three
@@ -36,8 +37,8 @@ use dapf_pipeline::{
     period_ns, prepare_frame, ApfCycle, ApfCycleError, NamedCamera, PreparedFrame,
 };
 use dapf_runtime::{
-    create_node, monotonic_ns, sleep_until_ns, Cycle, LatestFrameReader, LatestReader, Runtime,
-    RuntimeInitError, RuntimeOptions, Stage, StageError,
+    create_node, monotonic_ns, normal_scheduling_for_this_thread, sleep_until_ns, Cycle,
+    LatestFrameReader, LatestReader, Runtime, RuntimeInitError, RuntimeOptions, Stage, StageError,
 };
 use iceoryx2::config::Config;
 use iceoryx2::port::publisher::Publisher;
@@ -306,14 +307,13 @@ impl FrameWorker {
         let thread_shared = Arc::clone(&shared);
         let thread = std::thread::Builder::new()
             .name("frames".into())
-            .spawn(move || match open_readers(&node_name, &config, &names) {
-                Ok((_node, readers)) => {
-                    let _ = opened.send(Ok(()));
-                    prepare_frames(&thread_shared, readers, work);
+            .spawn(move || {
+                // Throughput work: it must not compete with the control loop, whatever
+                // priority `[processes.apf.rt]` gives the process.
+                if let Err(e) = normal_scheduling_for_this_thread() {
+                    tracing::warn!("frame worker: normal scheduling refused: {e}");
                 }
-                Err(e) => {
-                    let _ = opened.send(Err(e));
-                }
+                open_and_prepare(&node_name, &config, &names, &thread_shared, work, &opened);
             })
             .map_err(|e| ProcessError::Worker(e.to_string()))?;
         match started.recv() {
@@ -334,6 +334,27 @@ impl Drop for FrameWorker {
         self.shared.stop.store(true, Ordering::Relaxed);
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
+        }
+    }
+}
+
+/// The worker thread: its node and readers opened (said on `opened`), then
+/// [`prepare_frames`] until told to stop.
+fn open_and_prepare(
+    node_name: &str,
+    config: &Config,
+    names: &[String],
+    shared: &Shared,
+    work: Vec<PreparedFrame>,
+    opened: &mpsc::Sender<Result<(), RuntimeInitError>>,
+) {
+    match open_readers(node_name, config, names) {
+        Ok((_node, readers)) => {
+            let _ = opened.send(Ok(()));
+            prepare_frames(shared, readers, work);
+        }
+        Err(e) => {
+            let _ = opened.send(Err(e));
         }
     }
 }

@@ -81,7 +81,7 @@ pub use iox::{
 };
 pub use logging::{init_logging, LogGuard, LOG_SUFFIX};
 pub use reader::{LatestFrameReader, LatestReader, QueueReader, ReaderCreateError};
-pub use rt::{apply_rt, RtReport, RtRequest};
+pub use rt::{apply_rt, normal_scheduling_for_this_thread, RtReport, RtRequest};
 pub use signals::{install_signal_handlers, request_shutdown, shutdown_requested, take_hangup};
 pub use stats::{CycleReport, CycleStats, FrameReport, FrameStats};
 pub use trust::Trust;

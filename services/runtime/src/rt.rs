@@ -68,6 +68,23 @@ pub fn apply_rt(request: &RtRequest) -> RtReport {
     report
 }
 
+/// Puts the calling thread back on normal scheduling (SCHED_OTHER), whatever the process
+/// asked for: a helper thread of a real-time process that does throughput work and must
+/// not compete with the real-time loops. Threads it creates afterwards inherit it.
+///
+/// # Errors
+/// The system's refusal.
+pub fn normal_scheduling_for_this_thread() -> std::io::Result<()> {
+    let param = nix::libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain syscall on the calling thread (pid 0) with a valid parameter struct.
+    let rc = unsafe { nix::libc::sched_setscheduler(0, nix::libc::SCHED_OTHER, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -95,8 +112,11 @@ mod tests {
         });
         assert!(report.warnings & !warnings::RT_PRIORITY_DENIED == 0);
         // Back to normal scheduling so the test thread does not hog a core.
-        let param = nix::libc::sched_param { sched_priority: 0 };
-        // SAFETY: as in apply_rt.
-        unsafe { nix::libc::sched_setscheduler(0, nix::libc::SCHED_OTHER, &param) };
+        normal_scheduling_for_this_thread().unwrap();
+        // SAFETY: reads the calling thread's policy.
+        assert_eq!(
+            unsafe { nix::libc::sched_getscheduler(0) },
+            nix::libc::SCHED_OTHER
+        );
     }
 }

@@ -116,6 +116,8 @@ fn bench(c: &mut Criterion) {
         ..DepthNoiseConfig::default()
     })
     .unwrap();
+    // The shipped cameras' noise: no dropouts.
+    let mut plain = DepthNoise::new(DepthNoiseConfig::default()).unwrap();
     let mut buf = Buffers::new();
     renderer.render(&objects, buf.all()).unwrap();
     let valid = buf.depth.iter().filter(|&&d| d != 0).count();
@@ -160,6 +162,10 @@ fn bench(c: &mut Criterion) {
     report("copy + noise", || {
         buf.depth.copy_from_slice(&clean);
         noise.apply(black_box(&mut buf.depth), scale)
+    });
+    report("copy + noise without dropouts", || {
+        buf.depth.copy_from_slice(&clean);
+        plain.apply(black_box(&mut buf.depth), scale)
     });
     report("copy only (noise baseline)", || {
         buf.depth.copy_from_slice(black_box(&clean));

@@ -160,10 +160,24 @@ pub fn cameras(sections: &Sections) -> Result<Vec<NamedCamera>, SchemaError> {
 /// # Errors
 /// [`cameras`]' errors, or a name that is none of the configuration's cameras.
 pub fn camera(sections: &Sections, name: &str) -> Result<NamedCamera, SchemaError> {
+    let (index, mut all) = camera_among(sections, name)?;
+    Ok(all.swap_remove(index))
+}
+
+/// Every camera of `sections` ([`cameras`]) and the index of camera `name` among them
+/// (`""`: the single camera of `[camera]`).
+///
+/// # Errors
+/// As [`camera`].
+pub fn camera_among(
+    sections: &Sections,
+    name: &str,
+) -> Result<(usize, Vec<NamedCamera>), SchemaError> {
     let all = cameras(sections)?;
     let names: Vec<String> = all.iter().map(|c| format!("\"{}\"", c.name)).collect();
-    all.into_iter()
-        .find(|c| c.name == name)
+    all.iter()
+        .position(|c| c.name == name)
+        .map(|index| (index, all))
         .ok_or_else(|| SchemaError {
             key: if name.is_empty() {
                 "camera".into()

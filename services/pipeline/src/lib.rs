@@ -37,7 +37,7 @@ mod segmentation;
 
 pub use apf::{prepare_frame, ApfCycle, ApfCycleError, JOINT_STATE_TIMEOUT_NS};
 pub use camera::{CameraCycle, CameraFrame};
-pub use cameras::{camera, cameras, frame_phase_ns, NamedCamera};
+pub use cameras::{camera, camera_among, cameras, frame_phase_ns, NamedCamera};
 pub use dapf_apf::PreparedFrame;
 pub use driver::{
     BackendFault, BackendHealth, BackendStatus, DriverCycle, DriverCycleBuildError,

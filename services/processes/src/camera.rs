@@ -124,11 +124,10 @@ impl CameraProcess {
     /// # Errors
     /// [`ProcessError`] naming the section or port that failed.
     pub fn new(runtime: &Runtime, camera: &str) -> Result<Self, ProcessError> {
-        let own = crate::camera_named(runtime, camera)?;
-        let all = crate::cameras(runtime)?;
-        let index = all.iter().position(|c| c.name == own.name).unwrap_or(0);
-        let phase_ns =
-            dapf_pipeline::frame_phase_ns(index, all.len(), period_ns(own.config.rate_hz));
+        let (index, mut all) = crate::camera_among(runtime, camera)?;
+        let count = all.len();
+        let own = all.swap_remove(index);
+        let phase_ns = dapf_pipeline::frame_phase_ns(index, count, period_ns(own.config.rate_hz));
         let services = own.services();
         let mut cfg = own.config;
         // Relative replay paths are relative to the configuration file.

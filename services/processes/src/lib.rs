@@ -155,11 +155,21 @@ pub fn camera_arg() -> Result<String, ProcessError> {
 /// # Errors
 /// [`ProcessError::Cameras`] for a name the configuration lacks, or a bad camera.
 fn camera_named(runtime: &Runtime, name: &str) -> Result<NamedCamera, ProcessError> {
+    let (index, mut all) = camera_among(runtime, name)?;
+    Ok(all.swap_remove(index))
+}
+
+/// Every camera of the configuration and the index of camera `name` among them
+/// ([`dapf_pipeline::camera_among`]).
+///
+/// # Errors
+/// As [`camera_named`].
+fn camera_among(runtime: &Runtime, name: &str) -> Result<(usize, Vec<NamedCamera>), ProcessError> {
     let sections = runtime
         .config()
         .map(|c| c.sections.clone())
         .unwrap_or_default();
-    dapf_pipeline::camera(&sections, name).map_err(ProcessError::Cameras)
+    dapf_pipeline::camera_among(&sections, name).map_err(ProcessError::Cameras)
 }
 
 /// `current` with the live keys of `[section]` from a `config/live` document laid over it,

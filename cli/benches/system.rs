@@ -6,7 +6,9 @@
 //! for a window of `DAPF_BENCH_SECONDS` (default 20):
 //!
 //! - driver period error: the spacing of consecutive `robot/joint_state` stamps (taken at
-//!   each cycle's start) minus the period;
+//!   each cycle's start) minus the period; and the driver's wake-up latency, what
+//!   `cyclictest` reports of its own loop: each stamp minus the release it was due at
+//!   (the grid's phase estimated from the window's earliest wake-up);
 //! - camera stamp → command latency: for each obstacle frame, the first `apf/command`
 //!   computed from it, its stamp minus the camera's exposure stamp;
 //! - every process's cycle time (p50 / p99 of its last heartbeat window, max since its
@@ -453,6 +455,48 @@ fn period_errors(rate_hz: f64, record: &Record) -> (Vec<f64>, usize, usize) {
     (errors_us, late, over_2ms)
 }
 
+/// The driver's wake-up latency, µs, per joint state, as `cyclictest` measures its own:
+/// the stamp (taken at the cycle's start) minus the release it was due at. The releases lie
+/// on one grid of the period (absolute deadlines), whose phase is estimated as the earliest
+/// wake-up of the window: the phase just after the largest gap in the stamps' phases
+/// (stamp mod period, 1 µs bins, taken round the circle). Each latency is therefore
+/// measured from the window's smallest one and reads that much low (a few µs; compare
+/// `cyclictest`'s minimum). A wake-up later than a whole period counts modulo the period
+/// (the period error's count of cycles 2 ms later than due shows those). `None` with
+/// fewer than 100 joint states.
+fn wake_latencies(rate_hz: f64, record: &Record) -> Option<Vec<f64>> {
+    let period_ns = (1e9 / rate_hz).round() as u64;
+    let bins = (period_ns / 1000) as usize;
+    if record.joints.len() < 100 || bins == 0 {
+        return None;
+    }
+    let phase_us = |stamp: u64| ((stamp % period_ns) / 1000) as usize % bins;
+    let mut count = vec![0u32; bins];
+    for j in &record.joints {
+        count[phase_us(j.header.stamp_ns)] += 1;
+    }
+    // The largest run of empty bins, round the circle; the release phase follows it.
+    let (mut best_end, mut best_len, mut run) = (0, 0, 0);
+    for k in 0..2 * bins {
+        if count[k % bins] == 0 {
+            run += 1;
+            if run > best_len && run <= bins {
+                (best_len, best_end) = (run, k % bins);
+            }
+        } else {
+            run = 0;
+        }
+    }
+    let release_bin = (best_end + 1) % bins;
+    Some(
+        record
+            .joints
+            .iter()
+            .map(|j| ((phase_us(j.header.stamp_ns) + bins - release_bin) % bins) as f64)
+            .collect(),
+    )
+}
+
 /// Camera stamp → first command computed from that frame, ms, one per frame (a frame is
 /// its sequence number and stamp: two cameras count their frames alike).
 fn latencies(record: &Record) -> Vec<f64> {
@@ -493,6 +537,15 @@ fn report(title: &str, rate_hz: f64, phases: &[(&str, Phase)]) {
             row(&what, "us", stats(&mut errors), n);
         }
         counts.push(format!("{label} {late} / {over_2ms}"));
+        if let Some(mut wake) = wake_latencies(rate_hz, &p.record) {
+            let n = wake.len();
+            row(
+                &format!("driver wake-up latency (cyclictest's measure), {label}"),
+                "us",
+                stats(&mut wake),
+                n,
+            );
+        }
     }
     println!(
         "  driver cycles off by more than 1 ms / a cycle 2 ms later than due: {}",

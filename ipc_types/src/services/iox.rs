@@ -6,6 +6,7 @@ use core::fmt::Debug;
 use iceoryx2::node::Node;
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::builder::publish_subscribe::{Builder, PublishSubscribeOpenOrCreateError};
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use iceoryx2::service::service_name::ServiceNameError;
@@ -139,6 +140,15 @@ pub enum ServiceOpenError {
         /// iceoryx2's reason.
         source: PublishSubscribeOpenOrCreateError,
     },
+    /// iceoryx2 could neither open nor create the event service beside a frame service,
+    /// e.g. because it exists with smaller limits.
+    #[error("event service \"{name}\" could not be opened or created: {source}")]
+    OpenOrCreateEvent {
+        /// The service name.
+        name: String,
+        /// iceoryx2's reason.
+        source: EventOpenOrCreateError,
+    },
 }
 
 /// Failure to create a port (publisher).
@@ -205,6 +215,27 @@ pub fn open_frame_service<S: Service, P: FramePixel>(
         .apply(builder)
         .open_or_create()
         .map_err(|source| ServiceOpenError::OpenOrCreate {
+            name: name.to_owned(),
+            source,
+        })
+}
+
+/// Opens the event service beside the frame service `name` (an event service of the same
+/// name), creating it when it does not exist: the frame's publisher notifies it once a
+/// frame (with its companions, such as the colour frame of a depth frame) is sent, so a
+/// reader can wait for it instead of polling. As many notifiers and listeners as
+/// [`FRAME_LIMITS`] has publishers and subscribers.
+pub fn open_frame_event<S: Service>(
+    node: &Node<S>,
+    name: &str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<S>, ServiceOpenError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(FRAME_LIMITS.max_publishers)
+        .max_listeners(FRAME_LIMITS.max_subscribers)
+        .max_nodes(FRAME_LIMITS.max_nodes)
+        .open_or_create()
+        .map_err(|source| ServiceOpenError::OpenOrCreateEvent {
             name: name.to_owned(),
             source,
         })

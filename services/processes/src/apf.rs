@@ -16,8 +16,9 @@
 //! deadline, frame or not.
 //!
 //! The frame update stays off the control path. A frame worker thread, with its own
-//! iceoryx2 node (`<name>-frames`) and obstacle readers, looks for new frames every
-//! [`FRAME_POLL_NS`] and prepares each one (on normal scheduling, whatever real-time
+//! iceoryx2 node (`<name>-frames`) and obstacle readers, wakes when a segmentation
+//! announces a frame ([`dapf_runtime::FrameWaiter`]), and every [`FRAME_POLL_NS`]
+//! besides, and prepares each new frame (on normal scheduling, whatever real-time
 //! priority the control loop has) ([`dapf_pipeline::prepare_frame`], 0.2–0.35 ms
 //! for 640×480) into a buffer of its own; it then swaps it into the camera's slot. A
 //! control cycle takes in what the slots hold by swapping once more (O(1): no copy, no
@@ -29,6 +30,7 @@
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::thread::JoinHandle;
+use std::time::Duration;
 
 use crate::{apply_live_section, config_err, tooled_robot, ProcessError};
 use dapf_apf::ApfSection;
@@ -38,15 +40,17 @@ use dapf_pipeline::{
 };
 use dapf_runtime::{
     create_node, monotonic_ns, normal_scheduling_for_this_thread, sleep_until_ns, Cycle,
-    LatestFrameReader, LatestReader, Runtime, RuntimeInitError, RuntimeOptions, Stage, StageError,
+    FrameWaiter, LatestFrameReader, LatestReader, Runtime, RuntimeInitError, RuntimeOptions, Stage,
+    StageError,
 };
 use iceoryx2::config::Config;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 
-/// How often the frame worker looks for new obstacle frames, ns (0.5 ms: a frame waits at
-/// most that long before it is prepared).
-pub const FRAME_POLL_NS: u64 = 500_000;
+/// How often the frame worker looks for new obstacle frames besides the segmentations'
+/// announcements, ns (5 ms: a frame whose announcement was missed waits at most that long
+/// before it is prepared).
+pub const FRAME_POLL_NS: u64 = 5_000_000;
 
 /// The APF shell: [`ApfCycle`] bound to every camera's obstacle frames,
 /// `robot/joint_state`, `apf/command` and `apf/state`.
@@ -349,9 +353,9 @@ fn open_and_prepare(
     opened: &mpsc::Sender<Result<(), RuntimeInitError>>,
 ) {
     match open_readers(node_name, config, names) {
-        Ok((_node, readers)) => {
+        Ok((_node, readers, waiter)) => {
             let _ = opened.send(Ok(()));
-            prepare_frames(shared, readers, work);
+            prepare_frames(shared, readers, &waiter, work);
         }
         Err(e) => {
             let _ = opened.send(Err(e));
@@ -359,27 +363,36 @@ fn open_and_prepare(
     }
 }
 
-/// The worker's node (named `node_name`) and a reader of each obstacle service of `names`.
+/// The worker's ports: its node (named `node_name`), a reader of each obstacle service of
+/// `names`, and the waiter for their announcements.
+type WorkerPorts = (Node<ipc::Service>, Vec<LatestFrameReader<u16>>, FrameWaiter);
+
+/// Opens the worker's ports.
 fn open_readers(
     node_name: &str,
     config: &Config,
     names: &[String],
-) -> Result<(Node<ipc::Service>, Vec<LatestFrameReader<u16>>), RuntimeInitError> {
+) -> Result<WorkerPorts, RuntimeInitError> {
     let node = create_node(node_name, config)?;
     let readers = names
         .iter()
         .map(|name| LatestFrameReader::new(&node, name, dapf_runtime::Trust::Siblings))
         .collect::<Result<_, _>>()?;
-    Ok((node, readers))
+    let services: Vec<&str> = names.iter().map(String::as_str).collect();
+    let waiter = FrameWaiter::new(&node, &services)?;
+    Ok((node, readers, waiter))
 }
 
-/// The worker's loop until told to stop: every [`FRAME_POLL_NS`], each camera's newest
-/// frame, if new, prepared into `work` and swapped into its slot.
+/// The worker's loop until told to stop: on each announcement and every
+/// [`FRAME_POLL_NS`], each camera's newest frame, if new, prepared into `work` and swapped
+/// into its slot.
 fn prepare_frames(
     shared: &Shared,
     mut readers: Vec<LatestFrameReader<u16>>,
+    waiter: &FrameWaiter,
     mut work: Vec<PreparedFrame>,
 ) {
+    let mut polling_only = false;
     let mut next = monotonic_ns();
     while !shared.stop.load(Ordering::Relaxed) {
         for (i, reader) in readers.iter_mut().enumerate() {
@@ -410,11 +423,17 @@ fn prepare_frames(
             drop(slot);
             shared.handled[i].store(seq + 1, Ordering::Release);
         }
-        next += FRAME_POLL_NS;
         let now = monotonic_ns();
-        // After a long stall, poll again now rather than catch up.
-        next = next.max(now);
-        sleep_until_ns(next);
+        if now >= next {
+            // After a long stall, poll again from now rather than catch up.
+            next = next.max(now - FRAME_POLL_NS) + FRAME_POLL_NS;
+        }
+        if polling_only {
+            sleep_until_ns(next);
+        } else if let Err(e) = waiter.wait(Duration::from_nanos(next - now)) {
+            tracing::warn!("frame worker: {e}; polling only");
+            polling_only = true;
+        }
     }
 }
 

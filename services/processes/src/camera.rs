@@ -19,7 +19,9 @@
 use dapf_camera::SourceKind;
 use dapf_ipc_types::{FrameHeader, JointState};
 use dapf_pipeline::{period_ns, CameraCycle};
-use dapf_runtime::{Cycle, Deadline, LatestReader, Runtime, RuntimeOptions, Stage, StageError};
+use dapf_runtime::{
+    Cycle, Deadline, FrameNotifier, LatestReader, Runtime, RuntimeOptions, Stage, StageError,
+};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 
@@ -34,6 +36,8 @@ pub struct CameraProcess {
     cycle: CameraCycle,
     depth: Publisher<ipc::Service, [u16], FrameHeader>,
     color: Publisher<ipc::Service, [u8], FrameHeader>,
+    /// Announces each frame pair on the depth service's event service.
+    announce: FrameNotifier,
     joints: LatestReader<JointState>,
     rejected: u64,
     /// `replay/joint_state`, and the recorded states due this cycle (an MCAP replay).
@@ -111,6 +115,8 @@ impl Stage for CameraProcess {
         color
             .send()
             .map_err(|e| format!("camera/color send: {e:?}"))?;
+        // Both sent: the segmentation wakes.
+        self.announce.notify()?;
         cycle.frame_processed(frame.depth.header.seq);
         cycle.set_probe(frame.t_s);
         Ok(())
@@ -148,6 +154,7 @@ impl CameraProcess {
                 .phased(phase_ns),
             depth: runtime.frame_publisher(&services.depth, cfg.width, cfg.height)?,
             color: runtime.frame_publisher(&services.color, cfg.width, cfg.height)?,
+            announce: runtime.frame_notifier(&services.depth)?,
             joints: runtime.reader(dapf_ipc_types::services::ROBOT_JOINT_STATE)?,
             rejected: 0,
             replay: if cfg.source == SourceKind::Mcap {

@@ -1,8 +1,9 @@
 //! The segmentation process (`dapf-segmentation [--camera <name>]`).
 //!
-//! Polls `camera/depth` and `camera/color` (camera `<name>`: `camera/<name>/depth`, …,
-//! writing `scene/<name>/obstacles` and `scene/<name>/workpieces`) every
-//! [`POLL_PERIOD_NS`]; each camera frame
+//! Reads `camera/depth` and `camera/color` (camera `<name>`: `camera/<name>/depth`, …,
+//! writing `scene/<name>/obstacles` and `scene/<name>/workpieces`) as soon as the camera
+//! announces a frame ([`dapf_runtime::FrameNotifier`]), and every [`POLL_PERIOD_NS`]
+//! besides; each camera frame
 //! [`dapf_pipeline::SegmentationCycle::ready`] accepts (new, with its colour frame when
 //! the mode needs one, a joint state to filter the robot by: the newest at or before the
 //! frame's exposure, from every `robot/joint_state` kept for 128 ms, or from the camera's
@@ -12,7 +13,8 @@
 //! count.
 //!
 //! The heartbeat's frames are the camera frames segmented (frames/s, and camera frames
-//! never segmented because a newer one came first). The 1 ms poll is no deadline
+//! never segmented because a newer one came first). Each obstacle frame sent is announced
+//! in turn, which wakes the APF's frame worker. A poll is no deadline
 //! ([`Deadline::PerFrame`]): a poll that finds no new frame is only a poll, and a frame is
 //! late when segmenting it takes longer than one camera frame period.
 
@@ -20,7 +22,8 @@ use dapf_camera::SourceKind;
 use dapf_ipc_types::{services, FrameHeader, JointState};
 use dapf_pipeline::{period_ns, JointHistory, SegmentationCycle};
 use dapf_runtime::{
-    Cycle, Deadline, LatestFrameReader, QueueReader, Runtime, RuntimeOptions, Stage, StageError,
+    Cycle, Deadline, FrameNotifier, LatestFrameReader, QueueReader, Runtime, RuntimeOptions, Stage,
+    StageError,
 };
 use dapf_segmentation::SegmentationConfig;
 use iceoryx2::port::publisher::Publisher;
@@ -28,9 +31,10 @@ use iceoryx2::prelude::*;
 
 use crate::{apply_live_section, config_err, robot, ProcessError};
 
-/// How often the process looks for a new camera frame, ns (1 ms: a frame waits at most
-/// that long; an empty poll costs about 20 µs).
-pub const POLL_PERIOD_NS: u64 = 1_000_000;
+/// How often the process looks for a new camera frame besides the camera's announcements,
+/// ns (5 ms: a frame whose announcement was missed waits at most that long; an empty poll
+/// costs about 20 µs).
+pub const POLL_PERIOD_NS: u64 = 5_000_000;
 
 type FramePublisher = Publisher<ipc::Service, [u16], FrameHeader>;
 
@@ -44,6 +48,10 @@ pub struct SegmentationProcess {
     history: JointHistory,
     obstacles: FramePublisher,
     workpieces: FramePublisher,
+    /// Announces each obstacle frame (with its workpieces) to the APF.
+    announce: FrameNotifier,
+    /// The camera's depth service, whose announcements wake the process.
+    camera_depth: String,
     rejected: u64,
     /// One camera frame period, ns: the time a frame may take.
     frame_period_ns: u64,
@@ -58,6 +66,10 @@ impl Stage for SegmentationProcess {
         Deadline::PerFrame {
             budget_ns: self.frame_period_ns,
         }
+    }
+
+    fn wake_on(&self) -> Vec<String> {
+        vec![self.camera_depth.clone()]
     }
 
     fn apply_live(&mut self, toml: &str) -> Result<(), StageError> {
@@ -122,6 +134,7 @@ impl Stage for SegmentationProcess {
         workpieces
             .send()
             .map_err(|e| format!("scene/workpieces send: {e:?}"))?;
+        self.announce.notify()?;
         cycle.set_probe(f64::from(out.obstacle_px));
         Ok(())
     }
@@ -155,6 +168,8 @@ impl SegmentationProcess {
             history: JointHistory::default(),
             obstacles: runtime.frame_publisher(&names.obstacles, camera.width, camera.height)?,
             workpieces: runtime.frame_publisher(&names.workpieces, camera.width, camera.height)?,
+            announce: runtime.frame_notifier(&names.obstacles)?,
+            camera_depth: names.depth.clone(),
             rejected: 0,
             frame_period_ns: period_ns(camera.rate_hz),
         })

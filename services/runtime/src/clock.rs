@@ -107,6 +107,17 @@ impl PeriodicClock {
         }
     }
 
+    /// A tick released now, at `now_ns`, between the periodic ones (a stage woken by a
+    /// frame, [`crate::Stage::wake_on`]): its deadline is one period later; the periodic
+    /// releases stay where they are.
+    pub fn tick_now(&self, now_ns: u64) -> Tick {
+        Tick {
+            release_ns: now_ns,
+            deadline_ns: now_ns + self.period_ns,
+            skipped: 0,
+        }
+    }
+
     /// The tick released at `next_ns`, given the time `now_ns` after the sleep.
     fn advance(&mut self, now_ns: u64) -> Tick {
         let release_ns = self.next_ns;

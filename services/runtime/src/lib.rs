@@ -59,6 +59,7 @@ mod rt;
 mod signals;
 mod stats;
 mod trust;
+mod wake;
 
 use std::path::PathBuf;
 
@@ -85,6 +86,7 @@ pub use rt::{apply_rt, normal_scheduling_for_this_thread, RtReport, RtRequest};
 pub use signals::{install_signal_handlers, request_shutdown, shutdown_requested, take_hangup};
 pub use stats::{CycleReport, CycleStats, FrameReport, FrameStats};
 pub use trust::Trust;
+pub use wake::{FrameNotifier, FrameWaiter, WakeCreateError, WakeError};
 
 /// Heartbeat period, ns (10 Hz).
 pub const HEARTBEAT_PERIOD_NS: u64 = 100_000_000;
@@ -148,6 +150,9 @@ pub enum RuntimeInitError {
     /// A subscriber could not be created.
     #[error(transparent)]
     Reader(#[from] ReaderCreateError),
+    /// A frame notifier or waiter could not be created.
+    #[error(transparent)]
+    Wake(#[from] WakeCreateError),
     /// The signal handlers could not be installed.
     #[error("signal handlers could not be installed: {0}")]
     Signals(nix::Error),
@@ -156,13 +161,17 @@ pub enum RuntimeInitError {
     Heartbeat(#[from] RunError),
 }
 
-/// Failure while running: the heartbeat could not be sent.
+/// Failure while running: the heartbeat could not be sent, or the stage's frames could
+/// not be waited for.
 #[non_exhaustive]
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
     /// iceoryx2 refused to send a heartbeat.
     #[error("heartbeat could not be sent: {0:?}")]
     Heartbeat(iceoryx2::port::SendError),
+    /// The waiter of [`Stage::wake_on`]'s frame services could not be created.
+    #[error(transparent)]
+    Wake(#[from] WakeCreateError),
 }
 
 /// Who a process is and how it is set up; usually from [`RuntimeOptions::from_env`].
@@ -382,6 +391,13 @@ pub trait Stage {
         None
     }
 
+    /// Frame services whose announced frames ([`FrameNotifier`]) start a cycle at once,
+    /// between the periodic ones: a stage that reads frames waits for them instead of
+    /// finding them at its next poll. The default, none: periodic cycles only.
+    fn wake_on(&self) -> Vec<String> {
+        Vec::new()
+    }
+
     /// Applies a new live configuration (TOML of stage sections, see
     /// `dapf_config::Config::live_toml`); an error keeps the previous values.
     fn apply_live(&mut self, toml: &str) -> Result<(), StageError> {
@@ -431,6 +447,8 @@ pub struct Runtime {
     frames: FrameStats,
     seq: u64,
     next_heartbeat_ns: u64,
+    /// A frame wait failed once (said in the log); the loop polls only since.
+    wake_failed: bool,
     _log: LogGuard,
 }
 
@@ -488,6 +506,7 @@ impl Runtime {
             frames: FrameStats::new(now),
             seq: 0,
             next_heartbeat_ns: now,
+            wake_failed: false,
             _log: log,
         };
         runtime.heartbeat(now)?;
@@ -563,6 +582,12 @@ impl Runtime {
         let publisher = create_frame_publisher(&factory, width, height)?;
         let _ = publisher.update_connections();
         Ok(publisher)
+    }
+
+    /// The announcer of the frame service `service`'s frames ([`FrameNotifier`]): notify
+    /// it once a frame and its companions are sent.
+    pub fn frame_notifier(&self, service: &str) -> Result<FrameNotifier, RuntimeInitError> {
+        Ok(FrameNotifier::new(&self.node, service)?)
     }
 
     /// A validating latest-sample reader of the message service `service` that takes
@@ -674,6 +699,28 @@ impl Runtime {
         f(&mut cycle)
     }
 
+    /// Waits on `waiter` until `until_ns`: the time a frame was announced, or `None`
+    /// (`until_ns` is reached, a signal came, or a wait failed: then the periodic cycles go
+    /// on alone, said once in the log).
+    fn wait_for_frame(&mut self, waiter: &FrameWaiter, until_ns: u64) -> Option<u64> {
+        let now = monotonic_ns();
+        let left = until_ns.checked_sub(now).filter(|&l| l > 0)?;
+        if shutdown_requested() || self.wake_failed {
+            return None;
+        }
+        match waiter.wait(std::time::Duration::from_nanos(left)) {
+            Ok(true) => Some(monotonic_ns()),
+            Ok(false) => None,
+            Err(e) => {
+                if !self.wake_failed {
+                    tracing::warn!("{}: {e}; polling only", self.name);
+                    self.wake_failed = true;
+                }
+                None
+            }
+        }
+    }
+
     /// Runs `stage` until SIGTERM/SIGINT: periodic steps on absolute deadlines, live
     /// configuration between steps, a heartbeat every 100 ms and at each change between
     /// healthy and unhealthy; then the stage's shutdown
@@ -684,17 +731,37 @@ impl Runtime {
             None => PeriodicClock::new(stage.period_ns()),
         };
         let deadline = stage.deadline();
+        let wake = stage.wake_on();
+        let waiter = if wake.is_empty() {
+            None
+        } else {
+            let services: Vec<&str> = wake.iter().map(String::as_str).collect();
+            Some(FrameWaiter::new(&self.node, &services)?)
+        };
         let mut index = 0;
         loop {
-            // Slow loops still heartbeat at 10 Hz.
-            while self.next_heartbeat_ns < clock.next_release_ns() && !shutdown_requested() {
+            // Slow loops still heartbeat at 10 Hz; an announced frame starts a cycle at
+            // once.
+            let early = loop {
+                if shutdown_requested() {
+                    break None;
+                }
+                let release = clock.next_release_ns();
+                let heartbeat_first = self.next_heartbeat_ns < release;
+                let until = release.min(self.next_heartbeat_ns);
+                if let Some(now) = waiter.as_ref().and_then(|w| self.wait_for_frame(w, until)) {
+                    break Some(clock.tick_now(now));
+                }
+                if !heartbeat_first {
+                    break None;
+                }
                 sleep_until_ns(self.next_heartbeat_ns);
                 let now = monotonic_ns();
                 if now >= self.next_heartbeat_ns {
                     self.heartbeat(now)?;
                 }
-            }
-            let Some(tick) = clock.wait_unless(shutdown_requested) else {
+            };
+            let Some(tick) = early.or_else(|| clock.wait_unless(shutdown_requested)) else {
                 break;
             };
             let start = monotonic_ns();

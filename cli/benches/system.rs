@@ -8,7 +8,9 @@
 //! - driver period error: the spacing of consecutive `robot/joint_state` stamps (taken at
 //!   each cycle's start) minus the period; and the driver's wake-up latency, what
 //!   `cyclictest` reports of its own loop: each stamp minus the release it was due at
-//!   (the grid's phase estimated from the window's earliest wake-up);
+//!   (the grid's phase estimated from the window's earliest wake-up); beside both,
+//!   `cyclictest` at the driver's rate and priority over the same window (when installed,
+//!   Debian's `rt-tests`) and the ratios of the p99.9 figures;
 //! - camera stamp → command latency: for each obstacle frame, the first `apf/command`
 //!   computed from it, its stamp minus the camera's exposure stamp;
 //! - every process's cycle time (p50 / p99 of its last heartbeat window, max since its
@@ -320,6 +322,8 @@ impl Drop for RecorderRun {
 
 /// One window of one instance.
 struct Phase {
+    /// `cyclictest`'s wake-up latencies over the window, µs (`None`: not installed).
+    cyclictest: Option<Vec<f64>>,
     /// The window's wall time, s.
     seconds: f64,
     /// The joint states and commands stamped inside the window.
@@ -366,17 +370,98 @@ const ONE_CAMERA: Setup = Setup {
     names: &NAMES,
 };
 
+/// `cyclictest` (Debian's `rt-tests`) at the driver's rate and priority (SCHED_FIFO 80,
+/// `mlockall`) over one phase's window, beside the system: the machine's own wake-up
+/// latency in the same window (docs/benchmarks.md, "Real-time figures on a shared VM").
+struct Cyclictest {
+    child: Child,
+    histogram: PathBuf,
+}
+
+impl Cyclictest {
+    /// Started for `seconds` at `rate_hz`, on the driver's CPUs when it is pinned;
+    /// `None` (said) when it cannot run.
+    fn start(it: &Instance, rate_hz: f64, seconds: u64, cpus: &[u64]) -> Option<Self> {
+        let histogram = it.dir.join("cyclictest.txt");
+        let interval_us = (1e6 / rate_hz).round() as u64;
+        let mut command = Command::new("cyclictest");
+        if !cpus.is_empty() {
+            let list: Vec<String> = cpus.iter().map(u64::to_string).collect();
+            command.arg(format!("-a{}", list.join(",")));
+        }
+        let child = command
+            .args(["-m", "-p", "80", "-t", "1", "-q", "-h", "20000"])
+            .arg(format!("-i{interval_us}"))
+            .arg(format!("-D{seconds}"))
+            .arg(format!("--histfile={}", histogram.display()))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn();
+        match child {
+            Ok(child) => Some(Self { child, histogram }),
+            Err(e) => {
+                println!("  (cyclictest not run: {e}; `apt-get install rt-tests`)");
+                None
+            }
+        }
+    }
+
+    /// Its wake-up latencies, µs, from the histogram (1 µs buckets up to 20 ms; the
+    /// overflows beyond it counted at 20 ms); `None` when it failed.
+    fn finish(mut self) -> Option<Vec<f64>> {
+        let status = self.child.wait().ok()?;
+        let text = std::fs::read_to_string(&self.histogram).ok()?;
+        if !status.success() {
+            println!("  (cyclictest failed: {status})");
+            return None;
+        }
+        let mut latencies = Vec::new();
+        for line in text.lines() {
+            let fields: Vec<&str> = line.split_whitespace().collect();
+            let count = |at: usize| fields.get(at).and_then(|c| c.parse::<usize>().ok());
+            if line.starts_with("# Histogram Overflows") {
+                latencies.extend(std::iter::repeat_n(20_000.0, count(3).unwrap_or(0)));
+            } else if !line.starts_with('#') {
+                if let (Some(us), Some(n)) =
+                    (fields.first().and_then(|u| u.parse::<f64>().ok()), count(1))
+                {
+                    latencies.extend(std::iter::repeat_n(us, n));
+                }
+            }
+        }
+        (!latencies.is_empty()).then_some(latencies)
+    }
+}
+
+/// `[processes.driver.rt] cpus` of a configuration (empty: not pinned).
+fn driver_cpus(config: &str) -> Vec<u64> {
+    let doc: toml::Table = config.parse().expect("the phase's configuration is TOML");
+    doc.get("processes")
+        .and_then(|p| p.get("driver"))
+        .and_then(|d| d.get("rt"))
+        .and_then(|rt| rt.get("cpus"))
+        .and_then(toml::Value::as_array)
+        .map(|cpus| {
+            cpus.iter()
+                .filter_map(toml::Value::as_integer)
+                .map(|c| c as u64)
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
 fn phase(setup: Setup, rate_hz: f64, seconds: u64, record: bool) -> Phase {
     let it = Instance::new(&format!(
         "bench{rate_hz}{}{}",
         if record { "on" } else { "off" },
         setup.names.len()
     ));
-    it.write_config(&shipped_config_with(
+    let config = shipped_config_with(
         setup.file,
         &it,
         &format!("[driver]\nrate_hz = {rate_hz:.1}\n"),
-    ));
+    );
+    it.write_config(&config);
     // `dapf start` refuses a prefix with live nodes: the observer comes after it.
     it.start();
     let stop = Arc::new(AtomicBool::new(false));
@@ -384,6 +469,7 @@ fn phase(setup: Setup, rate_hz: f64, seconds: u64, record: bool) -> Phase {
     let observed = recorder(&it.prefix, stop.clone(), None);
     wait_healthy(&it, setup.names, Duration::from_secs(30));
     let mut recorder = record.then(|| RecorderRun::start(&it, seconds));
+    let cyclictest = Cyclictest::start(&it, rate_hz, seconds, &driver_cpus(&config));
     let begin = Instant::now();
     let from_ns = monotonic_ns();
     let setup_ticks = recorder.as_ref().map_or(0, |r| cpu_ticks(r.pid()));
@@ -413,6 +499,7 @@ fn phase(setup: Setup, rate_hz: f64, seconds: u64, record: bool) -> Phase {
     assert!(output.status.success(), "dapf stop failed");
     let inside = |stamp: u64| (from_ns..=to_ns).contains(&stamp);
     Phase {
+        cyclictest: cyclictest.and_then(Cyclictest::finish),
         seconds: elapsed,
         record: Record {
             joints: all
@@ -537,13 +624,33 @@ fn report(title: &str, rate_hz: f64, phases: &[(&str, Phase)]) {
             row(&what, "us", stats(&mut errors), n);
         }
         counts.push(format!("{label} {late} / {over_2ms}"));
-        if let Some(mut wake) = wake_latencies(rate_hz, &p.record) {
-            let n = wake.len();
+        let wake = wake_latencies(rate_hz, &p.record).map(|mut w| (w.len(), stats(&mut w)));
+        if let Some((n, s)) = wake {
             row(
-                &format!("driver wake-up latency (cyclictest's measure), {label}"),
+                &format!("driver wake-up latency (est.), {label}"),
                 "us",
-                stats(&mut wake),
+                s,
                 n,
+            );
+        }
+        if let Some(mut c) = p.cyclictest.clone() {
+            let n = c.len();
+            let machine = stats(&mut c);
+            row(
+                &format!("cyclictest, same window, {label}"),
+                "us",
+                machine,
+                n,
+            );
+            let ratio = |p999: f64| format!("{:.2}", p999 / machine[2]);
+            println!(
+                "  p99.9 / cyclictest p99.9, {label}: period error {}, wake-up latency {}",
+                if errors.is_empty() {
+                    "-".to_owned()
+                } else {
+                    ratio(stats(&mut errors)[2])
+                },
+                wake.map_or("-".to_owned(), |(_, s)| ratio(s[2]))
             );
         }
     }

@@ -16,6 +16,10 @@ use iceoryx2::port::notifier::{Notifier, NotifierCreateError};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::{WaitSet, WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError};
 
+/// The shortest wait that blocks: iceoryx2 waits on a socket with a receive timeout in
+/// whole microseconds, and a timeout of zero there means no timeout at all.
+const MIN_WAIT: Duration = Duration::from_micros(10);
+
 /// Why a [`FrameNotifier`] or a [`FrameWaiter`] could not be created.
 #[non_exhaustive]
 #[derive(Debug, thiserror::Error)]
@@ -142,12 +146,21 @@ impl FrameWaiter {
 
     /// Blocks until a service announces a frame (`true`; all pending announcements are
     /// taken) or `timeout` has passed (`false`). A signal ends the wait early, as a
-    /// timeout. iceoryx2 may round the timeout up to whole milliseconds.
+    /// timeout. iceoryx2 may round the timeout up to whole milliseconds; below 10 µs the
+    /// wait only looks, without blocking.
     ///
     /// # Errors
     /// [`WakeError::Wait`] when iceoryx2 could not wait.
     pub fn wait(&self, timeout: Duration) -> Result<bool, WakeError> {
         let err = |e: &dyn std::fmt::Debug| WakeError::Wait(format!("{e:?}"));
+        if timeout < MIN_WAIT {
+            // A socket timeout that rounds to zero would block for ever: look only.
+            let mut woken = false;
+            for listener in &self.listeners {
+                woken |= listener.try_wait(|_| {}).map_err(|e| err(&e))? > 0;
+            }
+            return Ok(woken);
+        }
         match (&self.waitset, self.listeners.as_slice()) {
             (_, []) => {
                 std::thread::sleep(timeout);

@@ -27,6 +27,18 @@ fn an_announcement_wakes_the_waiters_of_its_service_once() {
     let short = Duration::from_millis(2);
     assert!(!one.wait(short).unwrap(), "nothing announced yet");
     assert!(!both.wait(short).unwrap(), "nothing announced yet");
+    // A wait shorter than a socket's microsecond (a zero timeout there blocks for ever)
+    // only looks.
+    for waiter in [&one, &both] {
+        assert!(!waiter.wait(Duration::from_nanos(500)).unwrap());
+        assert!(!waiter.wait(Duration::ZERO).unwrap());
+    }
+    depth.notify().unwrap();
+    assert!(
+        one.wait(Duration::from_nanos(1)).unwrap(),
+        "a pending announcement"
+    );
+    assert!(both.wait(Duration::ZERO).unwrap(), "a pending announcement");
 
     depth.notify().unwrap();
     // Pending: the wait returns at once rather than after the watchdog.

@@ -2,7 +2,9 @@
 //!
 //! [`DepthSpace::update`] copies each obstacle frame into 8×8 tiles and builds a quadtree of
 //! blocks, each with its non-empty pixel count, min/max raw depth and the exact integer sums
-//! `Σ raw`, `Σ u·raw`, `Σ v·raw`, `Σ u`, `Σ v` over its non-empty pixels.
+//! `Σ raw`, `Σ u·raw`, `Σ v·raw`, `Σ u`, `Σ v` over its non-empty pixels; and, per image row,
+//! the count and `Σ u` of the non-empty pixels before each 8-px segment, with each segment's
+//! mask of non-empty pixels (so a run of a row has its count and `Σ u` in O(1)).
 //!
 //! [`DepthSpace::query`] bounds, for each block, the distance from P to every obstacle
 //! point its pixels can yield: those points lie in the convex frustum chunk spanned by the
@@ -21,6 +23,11 @@
 //!   such a leaf with mixed cases is summed per pixel without distance checks. Leaves that
 //!   straddle ρ are evaluated per pixel with the reference's expression, so the count is
 //!   exact; the mean differs from the reference's only by summation order (~1e-15 m).
+//! - A block whose every pixel is nearer than P (P in the space it occludes) is summed row by
+//!   row instead, whatever its size: all its obstacle points sit at P's depth, so the pixels
+//!   within ρ in a row are two runs beside P's column, whose ends the reference's own test
+//!   finds and whose sums the row's prefix sums give (`DepthSpace::add_occluded`). This is
+//!   the case of a TCP that reaches behind a person, where the mean is costliest.
 //!
 //! Everything searched lives in fixed-size stack arrays: a query does not allocate.
 
@@ -33,6 +40,26 @@ const W: usize = LEAF as usize;
 const LEAF_SHIFT: u32 = 3;
 /// Rounding allowance of the block bounds, m (computed bounds are off by ~1e-14 m).
 const SLACK_M: f64 = 1e-9;
+// A segment's mask of non-empty pixels is a `u8`.
+const _: () = assert!(LEAF == 8);
+
+/// `BITS[m]`: how many bits `m` has set, and the sum of their indices.
+const BITS: [[u8; 2]; 256] = {
+    let mut t = [[0u8; 2]; 256];
+    let mut m = 0;
+    while m < 256 {
+        let mut k = 0;
+        while k < 8 {
+            if m & (1 << k) != 0 {
+                t[m][0] += 1;
+                t[m][1] += k as u8;
+            }
+            k += 1;
+        }
+        m += 1;
+    }
+    t
+};
 /// Search stack capacity: 1 + 3 per level, 11 levels for 8192 px.
 const STACK: usize = 64;
 
@@ -156,16 +183,25 @@ pub struct DepthSpace {
     tiles: Vec<u16>,
     levels: Vec<Level>,
     nodes: Vec<Node>,
+    /// Per image row, one entry per 8-px segment and one past the last: the count and the
+    /// sum of the columns of the row's non-empty pixels before that segment.
+    before: Vec<[u32; 2]>,
+    /// Per image row and segment, bit `k` set when pixel `k` of the segment is non-empty.
+    masks: Vec<u8>,
+    /// One row's non-empty flags, padded with 0 to whole segments (scratch of `update`).
+    flags: Vec<u8>,
 }
 
 impl DepthSpace {
     /// Buffers for `width × height` frames.
     pub fn new(width: u32, height: u32) -> Result<Self, DepthSpaceError> {
+        // 8192 px keep a row's sum of columns (at most 8192 · 8191 / 2) in u32.
         if width == 0 || height == 0 || width > 8192 || height > 8192 {
             return Err(DepthSpaceError::Size { width, height });
         }
         let (mut w, mut h) = (width.div_ceil(LEAF), height.div_ceil(LEAF));
         let tiles = vec![0; (w * h * LEAF * LEAF) as usize];
+        let segments = w;
         let mut levels = Vec::new();
         let mut offset = 0;
         loop {
@@ -183,6 +219,9 @@ impl DepthSpace {
             tiles,
             levels,
             nodes: vec![Node::EMPTY; offset],
+            before: vec![[0; 2]; (height * (segments + 1)) as usize],
+            masks: vec![0; (height * segments) as usize],
+            flags: vec![0; (segments * LEAF) as usize],
         })
     }
 
@@ -248,6 +287,7 @@ impl DepthSpace {
                 seg[..rest.len()].copy_from_slice(rest);
                 self.add_segment(leaf, ti, tj, dv, v, &seg);
             }
+            self.add_row_runs(v, row);
         }
         for l in 1..self.levels.len() {
             let (lo, hi) = (self.levels[l - 1], self.levels[l]);
@@ -262,6 +302,32 @@ impl DepthSpace {
             }
         }
         Ok(())
+    }
+
+    /// Records the masks of row `v`'s segments and the count and `Σ u` of its non-empty
+    /// pixels before each segment.
+    fn add_row_runs(&mut self, v: u32, row: &[u16]) {
+        let segments = self.levels[0].w as usize;
+        let v = v as usize;
+        // One flag byte per pixel first (a few vector instructions), then each segment's
+        // eight flags gathered into a mask by one multiplication: bit k of the product's
+        // top byte is byte k of the flags, and nothing else reaches that byte.
+        for (f, &r) in self.flags.iter_mut().zip(row) {
+            *f = u8::from(r != 0);
+        }
+        let masks = &mut self.masks[v * segments..(v + 1) * segments];
+        let before = &mut self.before[v * (segments + 1)..(v + 1) * (segments + 1)];
+        let mut acc = [0u32; 2];
+        for (s, (m, f)) in masks.iter_mut().zip(self.flags.chunks_exact(W)).enumerate() {
+            let f: [u8; W] = f.try_into().expect("a whole segment");
+            let mask = (u64::from_le_bytes(f).wrapping_mul(0x0102_0408_1020_4080) >> 56) as u8;
+            *m = mask;
+            before[s] = acc;
+            let [n, su] = BITS[usize::from(mask)];
+            acc[0] += u32::from(n);
+            acc[1] += (s as u32) * LEAF * u32::from(n) + u32::from(su);
+        }
+        before[segments] = acc;
     }
 
     /// Copies one 8-px row segment of image row `v` into tile `(ti, tj)` (row `dv` of it)
@@ -324,13 +390,31 @@ impl DepthSpace {
         if !(u >= 0.0 && v >= 0.0 && u < f64::from(self.width) && v < f64::from(self.height)) {
             return None;
         }
-        let (u, v) = (u as u32, v as u32);
-        let leaf = self.levels[0];
-        let t = (((v >> LEAF_SHIFT) * leaf.w + (u >> LEAF_SHIFT)) * LEAF * LEAF
-            + (v & (LEAF - 1)) * LEAF
-            + (u & (LEAF - 1))) as usize;
-        let raw = self.tiles[t];
+        let raw = self.raw(u as u32, v as u32);
         (raw != 0).then(|| camera.to_base(&(p * (f64::from(raw) * camera.depth_scale_m() / p.z))))
+    }
+
+    /// The count and `Σ u` of the non-empty pixels of row `v` left of column `u ≤ width`.
+    #[inline(always)]
+    fn before(&self, u: u32, v: u32) -> [u32; 2] {
+        let segments = self.levels[0].w;
+        let (s, k) = (u >> LEAF_SHIFT, u & (LEAF - 1));
+        let at = self.before[(v * (segments + 1) + s) as usize];
+        if k == 0 {
+            return at;
+        }
+        let m = self.masks[(v * segments + s) as usize] & ((1 << k) - 1);
+        let [n, su] = BITS[usize::from(m)];
+        let n = u32::from(n);
+        [at[0] + n, at[1] + s * LEAF * n + u32::from(su)]
+    }
+
+    /// The raw depth of pixel `(u, v)`, inside the image.
+    fn raw(&self, u: u32, v: u32) -> u16 {
+        let leaf = self.levels[0];
+        self.tiles[(((v >> LEAF_SHIFT) * leaf.w + (u >> LEAF_SHIFT)) * LEAF * LEAF
+            + (v & (LEAF - 1)) * LEAF
+            + (u & (LEAF - 1))) as usize]
     }
 
     /// The distance of `query` to the last frame, exactly as
@@ -383,12 +467,9 @@ impl DepthSpace {
         let mut best = [0.0; 3];
         let mut limit_sq = sq(p.rho + SLACK_M);
         let mut stack = [NO_ENTRY; STACK];
-        let top = self.levels.len() as u32 - 1;
-        let mut len = 0;
-        if let Some(e) = self.entry(p, top, 0, 0) {
-            stack[0] = e;
-            len = 1;
-        }
+        let mut len = self.roots(p, &mut stack);
+        // Farthest first on the stack, so the nearest is searched first.
+        stack[..len].sort_unstable_by(|a, b| b.lb_sq.total_cmp(&a.lb_sq));
         while len > 0 {
             len -= 1;
             let e = stack[len];
@@ -433,12 +514,7 @@ impl DepthSpace {
         let limit_sq = sq(p.rho + SLACK_M);
         let inner_sq = sq((p.rho - SLACK_M).max(0.0));
         let mut stack = [NO_ENTRY; STACK];
-        let top = self.levels.len() as u32 - 1;
-        let mut len = 0;
-        if let Some(e) = self.entry(p, top, 0, 0) {
-            stack[0] = e;
-            len = 1;
-        }
+        let mut len = self.roots(p, &mut stack);
         while len > 0 {
             len -= 1;
             let e = stack[len];
@@ -447,8 +523,15 @@ impl DepthSpace {
             }
             let rect = self.rect(e.level, e.i, e.j);
             let node = self.node(e.level, e.i, e.j);
+            if e.inside && self.add_block(p, &rect, node, &mut count, &mut sum) {
+                continue;
+            }
+            if f64::from(node.max_raw) * p.scale < p.p.z {
+                self.add_occluded(p, &clip(&rect, &p.roi), &mut count, &mut sum);
+                continue;
+            }
             if e.inside || (contains(&p.roi, &rect) && self.upper_sq(p, &rect, node) < inner_sq) {
-                if self.add_block(p, &rect, node, &mut count, &mut sum) {
+                if !e.inside && self.add_block(p, &rect, node, &mut count, &mut sum) {
                     continue;
                 }
                 if e.level == 0 {
@@ -490,6 +573,32 @@ impl DepthSpace {
             }
         }
         (count, sum)
+    }
+
+    /// The searches' first entries, into `stack`; returns how many. Rather than the whole
+    /// image's block, the (at most 2 × 2) blocks of the lowest level whose blocks the region
+    /// of interest spans at most two of in each direction: the levels above would only
+    /// narrow down to them.
+    fn roots(&self, p: &Probe, stack: &mut [Entry; STACK]) -> usize {
+        let r = p.roi;
+        let top = self.levels.len() as u32 - 1;
+        let level = (0..top)
+            .find(|&l| {
+                let s = LEAF_SHIFT + l;
+                (r.u1 >> s) - (r.u0 >> s) <= 1 && (r.v1 >> s) - (r.v0 >> s) <= 1
+            })
+            .unwrap_or(top);
+        let s = LEAF_SHIFT + level;
+        let mut len = 0;
+        for j in r.v0 >> s..=r.v1 >> s {
+            for i in r.u0 >> s..=r.u1 >> s {
+                if let Some(e) = self.entry(p, level, i, j) {
+                    stack[len] = e;
+                    len += 1;
+                }
+            }
+        }
+        len
     }
 
     /// A search entry for a non-empty block meeting the region of interest.
@@ -599,6 +708,95 @@ impl DepthSpace {
     /// the distance check, when its pixels mix clamp or occlusion cases.
     fn add_leaf(&self, p: &Probe, i: u32, j: u32, r: &Rect, count: &mut u32, sum: &mut [f64; 3]) {
         self.leaf_batch(p, i, j, r, |row| row.add_to(None, count, sum));
+    }
+
+    /// Adds the pixels within ρ of a block whose every obstacle pixel lies nearer than P,
+    /// row by row. Their obstacle points all sit at P's depth (eq. 5.4c, Fig. 5.7), so
+    /// whether a pixel is within ρ depends on its column and row alone. In a row, `d_x`
+    /// falls from left to right and is positive left of P's column, negative right of it
+    /// (eq. 5.4a), so the pixels within ρ left of P's column form a run ending there, those
+    /// right of it a run starting there. Each run's far end is found with the reference's
+    /// own test, from a guess solved for the ρ-circle; its count and its sum of `d` come
+    /// from the row's prefix sums, since `d` is linear in `u` over the run. P's own column
+    /// is taken as one pixel. `r` lies within the region of interest.
+    fn add_occluded(&self, p: &Probe, r: &Rect, count: &mut u32, sum: &mut [f64; 3]) {
+        let i = p.camera.intrinsics();
+        let z = p.p.z;
+        // The column holding P's image point (clamp(p_x, u − ½, u + ½) = p_x there),
+        // clamped into the block's columns widened by one, so that it is a column
+        // index whatever P's projection.
+        let (lo, hi) = (i64::from(r.u0), i64::from(r.u1));
+        let pc = ((p.px + 0.5).floor() as i64).clamp(lo - 1, hi + 1);
+        // The two runs' column ranges: left of P's column and right of it.
+        let (left_end, right_start) = (hi.min(pc - 1), lo.max(pc + 1));
+        // Guesses for the runs' far ends: d_x ≤ h ⇔ u ≥ c_x − ½ + f_x (X − h)/Z on the
+        // left, −d_x ≤ h ⇔ u ≤ c_x + ½ + f_x (X + h)/Z on the right.
+        let (fz, cu) = (i.fx / z, i.cx + i.fx * p.p.x / z);
+        // Counts and column sums, left run, right run; count and Σ d_y of all pixels.
+        let (mut nl, mut sl, mut nr, mut sr) = (0u64, 0u64, 0u64, 0u64);
+        let (mut n, mut sy) = (0u32, 0.0);
+        let mut centre = [0.0; 3];
+        for v in r.v0..=r.v1 {
+            let b = p.slope_y(v);
+            let dy = p.p.y - b * z;
+            let dy_sq = dy * dy;
+            if dy_sq > p.rho_sq {
+                // `|d|² ≥ d_y²` for every pixel of the row.
+                continue;
+            }
+            // The reference's test for column u of this row: any raw depth nearer than P
+            // gives the same `d` (0 does).
+            let within = |u: i64| norm_sq(&p.offset(p.slope_x(u as u32), b, 0)) <= p.rho_sq;
+            let at = |u: i64| self.before(u as u32, v);
+            let h = (p.rho_sq - dy_sq).sqrt() * fz;
+            let mut row_n = 0;
+            if lo <= left_end {
+                let mut a = ((cu - h - 0.5) as i64 + 1).clamp(lo, left_end + 1);
+                while a > lo && within(a - 1) {
+                    a -= 1;
+                }
+                while a <= left_end && !within(a) {
+                    a += 1;
+                }
+                if a <= left_end {
+                    let (e0, e1) = (at(a), at(left_end + 1));
+                    nl += u64::from(e1[0] - e0[0]);
+                    sl += u64::from(e1[1] - e0[1]);
+                    row_n += e1[0] - e0[0];
+                }
+            }
+            if right_start <= hi {
+                let mut b = ((cu + h + 0.5) as i64).clamp(right_start - 1, hi);
+                while b < hi && within(b + 1) {
+                    b += 1;
+                }
+                while b >= right_start && !within(b) {
+                    b -= 1;
+                }
+                if b >= right_start {
+                    let (e0, e1) = (at(right_start), at(b + 1));
+                    nr += u64::from(e1[0] - e0[0]);
+                    sr += u64::from(e1[1] - e0[1]);
+                    row_n += e1[0] - e0[0];
+                }
+            }
+            if (lo..=hi).contains(&pc) && at(pc + 1)[0] > at(pc)[0] {
+                let d = p.offset(p.slope_x(pc as u32), b, 0);
+                if norm_sq(&d) <= p.rho_sq {
+                    row_n += 1;
+                    centre[0] += d[0];
+                }
+            }
+            n += row_n;
+            sy += f64::from(row_n) * dy;
+        }
+        // Σ (ô_x − c_x) over the runs, ô_x = u + ½ on the left, u − ½ on the right
+        // (eq. 5.4a); the sums are exact integers below 2⁵³.
+        let (nl, nr) = (nl as f64, nr as f64);
+        let runs = sl as f64 + sr as f64 + 0.5 * (nl - nr) - i.cx * (nl + nr);
+        *count += n;
+        sum[0] += (nl + nr) * p.p.x - runs / i.fx * z + centre[0];
+        sum[1] += sy;
     }
 
     /// Adds a block entirely within ρ in O(1) when `P − O` is linear over its pixels;

@@ -365,6 +365,15 @@ fn queries(rng: &mut ChaCha8Rng, cam: &Camera, data: &[u16]) -> Vec<DistanceQuer
             points.push(cam.to_base(&(o + off)));
         }
     }
+    // In the occluded space behind a surface, where whole blocks lie nearer than the
+    // point (DepthSpace's row-by-row sums), once on a pixel edge.
+    for edge in [0.0, 0.0, 0.5] {
+        if let Some(&k) = filled.get(rng.random_range(0..filled.len().max(1))) {
+            let (u, v) = ((k as u32 % i.width) as f64, (k as u32 / i.width) as f64);
+            let behind = f64::from(data[k]) * cam.depth_scale_m() + rng.random_range(0.02..0.6);
+            points.push(cam.to_base(&cam.backproject(u + edge, v, behind)));
+        }
+    }
     points.push(Vector3::from_fn(|r, _| {
         rng.random_range(-1.0..1.0) + if r == 2 { 0.8 } else { 0.0 }
     }));

@@ -39,9 +39,8 @@ use dapf_pipeline::{
     period_ns, prepare_frame, ApfCycle, ApfCycleError, NamedCamera, PreparedFrame,
 };
 use dapf_runtime::{
-    create_node, monotonic_ns, normal_scheduling_for_this_thread, sleep_until_ns, Cycle,
-    FrameWaiter, LatestFrameReader, LatestReader, Runtime, RuntimeInitError, RuntimeOptions, Stage,
-    StageError,
+    create_node, monotonic_ns, normal_scheduling_for_this_thread, Cycle, FrameWaiter,
+    LatestFrameReader, LatestReader, Runtime, RuntimeInitError, RuntimeOptions, Stage, StageError,
 };
 use iceoryx2::config::Config;
 use iceoryx2::port::publisher::Publisher;
@@ -392,7 +391,6 @@ fn prepare_frames(
     waiter: &FrameWaiter,
     mut work: Vec<PreparedFrame>,
 ) {
-    let mut polling_only = false;
     let mut next = monotonic_ns();
     while !shared.stop.load(Ordering::Relaxed) {
         for (i, reader) in readers.iter_mut().enumerate() {
@@ -428,12 +426,8 @@ fn prepare_frames(
             // After a long stall, poll again from now rather than catch up.
             next = next.max(now - FRAME_POLL_NS) + FRAME_POLL_NS;
         }
-        if polling_only {
-            sleep_until_ns(next);
-        } else if let Err(e) = waiter.wait(Duration::from_nanos(next - now)) {
-            tracing::warn!("frame worker: {e}; polling only");
-            polling_only = true;
-        }
+        // After a failed wait the waiter only sleeps: the worker polls.
+        waiter.wait(Duration::from_nanos(next - now));
     }
 }
 

@@ -447,8 +447,6 @@ pub struct Runtime {
     frames: FrameStats,
     seq: u64,
     next_heartbeat_ns: u64,
-    /// A frame wait failed once (said in the log); the loop polls only since.
-    wake_failed: bool,
     _log: LogGuard,
 }
 
@@ -506,7 +504,6 @@ impl Runtime {
             frames: FrameStats::new(now),
             seq: 0,
             next_heartbeat_ns: now,
-            wake_failed: false,
             _log: log,
         };
         runtime.heartbeat(now)?;
@@ -700,25 +697,16 @@ impl Runtime {
     }
 
     /// Waits on `waiter` until `until_ns`: the time a frame was announced, or `None`
-    /// (`until_ns` is reached, a signal came, or a wait failed: then the periodic cycles go
-    /// on alone, said once in the log).
-    fn wait_for_frame(&mut self, waiter: &FrameWaiter, until_ns: u64) -> Option<u64> {
-        let now = monotonic_ns();
-        let left = until_ns.checked_sub(now).filter(|&l| l > 0)?;
-        if shutdown_requested() || self.wake_failed {
+    /// (`until_ns` is reached or a signal came; after a failed wait the waiter only
+    /// sleeps, and the periodic cycles go on alone).
+    fn wait_for_frame(waiter: &FrameWaiter, until_ns: u64) -> Option<u64> {
+        let left = until_ns.checked_sub(monotonic_ns()).filter(|&l| l > 0)?;
+        if shutdown_requested() {
             return None;
         }
-        match waiter.wait(std::time::Duration::from_nanos(left)) {
-            Ok(true) => Some(monotonic_ns()),
-            Ok(false) => None,
-            Err(e) => {
-                if !self.wake_failed {
-                    tracing::warn!("{}: {e}; polling only", self.name);
-                    self.wake_failed = true;
-                }
-                None
-            }
-        }
+        waiter
+            .wait(std::time::Duration::from_nanos(left))
+            .then(monotonic_ns)
     }
 
     /// Runs `stage` until SIGTERM/SIGINT: periodic steps on absolute deadlines, live
@@ -749,7 +737,7 @@ impl Runtime {
                 let release = clock.next_release_ns();
                 let heartbeat_first = self.next_heartbeat_ns < release;
                 let until = release.min(self.next_heartbeat_ns);
-                if let Some(now) = waiter.as_ref().and_then(|w| self.wait_for_frame(w, until)) {
+                if let Some(now) = waiter.as_ref().and_then(|w| Self::wait_for_frame(w, until)) {
                     break Some(clock.tick_now(now));
                 }
                 if !heartbeat_first {

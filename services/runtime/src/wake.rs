@@ -6,8 +6,11 @@
 //! frame, an obstacle frame's workpieces) are sent; a reader blocks in
 //! [`FrameWaiter::wait`] until one of its services announces a frame, or its timeout. The
 //! readers keep polling at their own period as well, so a frame whose announcement is lost
-//! (its reader was not yet listening) is still taken in, only later.
+//! (its reader was not yet listening) is still taken in, only later. If waiting ever fails,
+//! the waiter says so once in the log and from then on sleeps out its timeouts: its reader
+//! goes on polling.
 
+use std::cell::Cell;
 use std::time::Duration;
 
 use dapf_ipc_types::services::{open_frame_event, ServiceOpenError};
@@ -48,7 +51,7 @@ pub enum WakeCreateError {
     WaitSet(WaitSetCreateError),
 }
 
-/// Why a [`FrameWaiter::wait`] or a [`FrameNotifier::notify`] failed.
+/// Why a [`FrameNotifier::notify`] failed.
 #[non_exhaustive]
 #[derive(Debug, thiserror::Error)]
 pub enum WakeError {
@@ -60,9 +63,6 @@ pub enum WakeError {
         /// iceoryx2's reason.
         reason: String,
     },
-    /// Waiting for an announcement failed.
-    #[error("waiting for a frame failed: {0}")]
-    Wait(String),
 }
 
 /// The announcing side of a frame service.
@@ -108,9 +108,13 @@ impl FrameNotifier {
 /// The waiting side of one or more frame services. Its ports stay on the thread that
 /// made it (iceoryx2's `ipc` ports).
 pub struct FrameWaiter {
+    /// The frame services, for the log.
+    services: String,
     listeners: Vec<Listener<ipc::Service>>,
     /// For more than one service: the wait set the listeners are attached to per wait.
     waitset: Option<WaitSet<ipc::Service>>,
+    /// A wait failed: from then on only sleep.
+    failed: Cell<bool>,
 }
 
 impl FrameWaiter {
@@ -141,18 +145,39 @@ impl FrameWaiter {
         } else {
             None
         };
-        Ok(Self { listeners, waitset })
+        Ok(Self {
+            services: services.join(", "),
+            listeners,
+            waitset,
+            failed: Cell::new(false),
+        })
     }
 
     /// Blocks until a service announces a frame (`true`; all pending announcements are
     /// taken) or `timeout` has passed (`false`). A signal ends the wait early, as a
     /// timeout. iceoryx2 may round the timeout up to whole milliseconds; below 10 µs the
-    /// wait only looks, without blocking.
-    ///
-    /// # Errors
-    /// [`WakeError::Wait`] when iceoryx2 could not wait.
-    pub fn wait(&self, timeout: Duration) -> Result<bool, WakeError> {
-        let err = |e: &dyn std::fmt::Debug| WakeError::Wait(format!("{e:?}"));
+    /// wait only looks, without blocking. Once iceoryx2 could not wait (said once in the
+    /// log, naming the services), every wait sleeps out its timeout and returns `false`.
+    pub fn wait(&self, timeout: Duration) -> bool {
+        if !self.failed.get() {
+            match self.try_wait(timeout) {
+                Ok(woken) => return woken,
+                Err(e) => {
+                    tracing::warn!(
+                        "waiting for frames on {} failed: {e}; polling only",
+                        self.services
+                    );
+                    self.failed.set(true);
+                }
+            }
+        }
+        std::thread::sleep(timeout);
+        false
+    }
+
+    /// [`wait`](Self::wait) as iceoryx2 does it: its reason when it fails.
+    fn try_wait(&self, timeout: Duration) -> Result<bool, String> {
+        let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
         if timeout < MIN_WAIT {
             // A socket timeout that rounds to zero would block for ever: look only.
             let mut woken = false;

@@ -25,38 +25,35 @@ fn an_announcement_wakes_the_waiters_of_its_service_once() {
     let one = FrameWaiter::new(&node, &["camera/depth"]).unwrap();
     let both = FrameWaiter::new(&node, &["camera/depth", "scene/obstacles"]).unwrap();
     let short = Duration::from_millis(2);
-    assert!(!one.wait(short).unwrap(), "nothing announced yet");
-    assert!(!both.wait(short).unwrap(), "nothing announced yet");
+    assert!(!one.wait(short), "nothing announced yet");
+    assert!(!both.wait(short), "nothing announced yet");
     // A wait shorter than a socket's microsecond (a zero timeout there blocks for ever)
     // only looks.
     for waiter in [&one, &both] {
-        assert!(!waiter.wait(Duration::from_nanos(500)).unwrap());
-        assert!(!waiter.wait(Duration::ZERO).unwrap());
+        assert!(!waiter.wait(Duration::from_nanos(500)));
+        assert!(!waiter.wait(Duration::ZERO));
     }
     depth.notify().unwrap();
-    assert!(
-        one.wait(Duration::from_nanos(1)).unwrap(),
-        "a pending announcement"
-    );
-    assert!(both.wait(Duration::ZERO).unwrap(), "a pending announcement");
+    assert!(one.wait(Duration::from_nanos(1)), "a pending announcement");
+    assert!(both.wait(Duration::ZERO), "a pending announcement");
 
     depth.notify().unwrap();
     // Pending: the wait returns at once rather than after the watchdog.
-    assert!(one.wait(WATCHDOG).unwrap());
-    assert!(!one.wait(short).unwrap(), "the announcement was taken");
-    assert!(both.wait(WATCHDOG).unwrap());
-    assert!(!both.wait(short).unwrap(), "the announcement was taken");
+    assert!(one.wait(WATCHDOG));
+    assert!(!one.wait(short), "the announcement was taken");
+    assert!(both.wait(WATCHDOG));
+    assert!(!both.wait(short), "the announcement was taken");
 
     obstacles.notify().unwrap();
-    assert!(!one.wait(short).unwrap(), "another service's announcement");
-    assert!(both.wait(WATCHDOG).unwrap());
-    assert!(!both.wait(short).unwrap());
+    assert!(!one.wait(short), "another service's announcement");
+    assert!(both.wait(WATCHDOG));
+    assert!(!both.wait(short));
 
     // Two announcements before a wait wake it once.
     depth.notify().unwrap();
     depth.notify().unwrap();
-    assert!(one.wait(WATCHDOG).unwrap());
-    assert!(!one.wait(short).unwrap());
+    assert!(one.wait(WATCHDOG));
+    assert!(!one.wait(short));
 }
 
 /// Its period: the announcements come far faster, so each further cycle is a wake-up

@@ -546,7 +546,9 @@ fn period_errors(rate_hz: f64, record: &Record) -> (Vec<f64>, usize, usize) {
 /// the stamp (taken at the cycle's start) minus the release it was due at. The releases lie
 /// on one grid of the period (absolute deadlines), whose phase is estimated as the earliest
 /// wake-up of the window: the phase just after the largest gap in the stamps' phases
-/// (stamp mod period, 1 µs bins, taken round the circle). Each latency is therefore
+/// (stamp mod period, 1 µs bins, taken round the circle; bins with at most one in a
+/// thousand of the stamps count as empty in the search for the gap, which then reaches back
+/// over the earliest wake-ups until 10 µs are empty). Each latency is therefore
 /// measured from the window's smallest one and reads that much low (a few µs; compare
 /// `cyclictest`'s minimum). A wake-up later than a whole period counts modulo the period
 /// (the period error's count of cycles 2 ms later than due shows those). `None` with
@@ -562,10 +564,14 @@ fn wake_latencies(rate_hz: f64, record: &Record) -> Option<Vec<f64>> {
     for j in &record.joints {
         count[phase_us(j.header.stamp_ns)] += 1;
     }
-    // The largest run of empty bins, round the circle; the release phase follows it.
+    // The largest run of empty bins, round the circle; the release phase follows it. A few
+    // very late wake-ups (a stall of the machine) can land anywhere on the circle and split
+    // that gap, which put the phase hundreds of µs early: bins holding at most one in a
+    // thousand of the stamps count as empty here.
+    let sparse = (record.joints.len() / 1000) as u32;
     let (mut best_end, mut best_len, mut run) = (0, 0, 0);
     for k in 0..2 * bins {
-        if count[k % bins] == 0 {
+        if count[k % bins] <= sparse {
             run += 1;
             if run > best_len && run <= bins {
                 (best_len, best_end) = (run, k % bins);
@@ -574,7 +580,17 @@ fn wake_latencies(rate_hz: f64, record: &Record) -> Option<Vec<f64>> {
             run = 0;
         }
     }
-    let release_bin = (best_end + 1) % bins;
+    // Back over the sparse earliest wake-ups, to the first one not followed (backwards) by
+    // another within 10 µs; at most a quarter period.
+    let mut release_bin = (best_end + 1) % bins;
+    let mut back = 0;
+    while let Some(k) = (1..=10).find(|&k| count[(release_bin + bins - k) % bins] > 0) {
+        back += k;
+        if back > bins / 4 {
+            break;
+        }
+        release_bin = (release_bin + bins - k) % bins;
+    }
     Some(
         record
             .joints

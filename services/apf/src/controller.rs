@@ -55,6 +55,14 @@ pub trait DistanceField {
         (self.distance(query), self.covers(query))
     }
 
+    /// [`DistanceField::distance`] of `query` given this field's answer to the same query
+    /// without the mean (a depth space then searches for the mean alone:
+    /// [`DepthSpace::with_mean`]).
+    fn with_mean(&self, query: &DistanceQuery, nearest: &PointDistance) -> PointDistance {
+        let _ = nearest;
+        self.distance(query)
+    }
+
     /// Whether this field's camera cannot see `point` (base frame) because the robot is in
     /// the way: what it says of that point is the robot filter's guess, not an observation
     /// ([`crate::visibility`]). A field that knows the whole scene never does.
@@ -84,6 +92,10 @@ impl DistanceField for DepthSpace {
 
     fn distance_covered(&self, query: &DistanceQuery) -> (PointDistance, bool) {
         self.query_covered(query)
+    }
+
+    fn with_mean(&self, query: &DistanceQuery, nearest: &PointDistance) -> PointDistance {
+        DepthSpace::with_mean(self, query, nearest)
     }
 }
 

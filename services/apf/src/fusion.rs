@@ -25,7 +25,8 @@
 //!
 //! The mean vector (eq. 5.10, asked for the TCP) is the costliest part of a query, and only
 //! the chosen camera's is used: with several cameras it is computed for that camera alone,
-//! once the choice is made.
+//! once the choice is made, without searching its nearest point again
+//! ([`DistanceField::with_mean`]).
 
 use dapf_depth_space::{DistanceQuery, PointDistance};
 
@@ -87,7 +88,7 @@ impl DistanceField for FusedField<'_> {
         let cautious = (0..n).min_by(|&a, &b| d[a].d_min_m.total_cmp(&d[b].d_min_m));
         match bound.or(cautious) {
             None => PointDistance::none(),
-            Some(k) if query.mean && n > 1 => self.fields[k].distance(query),
+            Some(k) if query.mean && n > 1 => self.fields[k].with_mean(query, &d[k]),
             Some(k) => d[k],
         }
     }

@@ -142,6 +142,10 @@ impl DistanceField for Seen<'_> {
         self.space.query_covered(query)
     }
 
+    fn with_mean(&self, query: &DistanceQuery, nearest: &PointDistance) -> PointDistance {
+        self.space.with_mean(query, nearest)
+    }
+
     fn hides(&self, point: &Vector3<f64>) -> bool {
         robot_hides(&self.eye, self.robot, point)
     }

@@ -194,19 +194,22 @@ impl<'a> Probe<'a> {
         if !best_sq.is_finite() {
             return PointDistance::none();
         }
-        let r = self.camera.pose().rotation;
-        let mean = if count > 0 {
-            let n = f64::from(count);
-            r * Vector3::new(sum[0] / n, sum[1] / n, sum[2] / n)
-        } else {
-            Vector3::zeros()
-        };
         PointDistance {
             d_min_m: best_sq.sqrt(),
-            nearest: r * Vector3::from(best),
-            mean,
+            nearest: self.camera.pose().rotation * Vector3::from(best),
+            mean: self.mean(count, sum),
             count,
         }
+    }
+
+    /// The mean in the base frame of `count` camera-frame vectors summing to `sum`; zero
+    /// when there are none.
+    pub fn mean(&self, count: u32, sum: [f64; 3]) -> Vector3<f64> {
+        if count == 0 {
+            return Vector3::zeros();
+        }
+        let n = f64::from(count);
+        self.camera.pose().rotation * Vector3::new(sum[0] / n, sum[1] / n, sum[2] / n)
     }
 }
 

@@ -445,6 +445,29 @@ impl DepthSpace {
         (probe.finish(best_sq, best, count, sum), probe.covered)
     }
 
+    /// [`query`](Self::query) of a query that asks for the mean, given the answer to the
+    /// same query without it (`nearest`, from [`query`](Self::query) on this frame): only
+    /// the count and the mean are searched for. Equal to `query(query)` (the nearest point
+    /// is searched alike with and without the mean). Does not allocate.
+    #[must_use]
+    pub fn with_mean(&self, query: &DistanceQuery, nearest: &PointDistance) -> PointDistance {
+        let probe = self
+            .camera
+            .as_ref()
+            .and_then(|c| Probe::new(c, self.width, self.height, query));
+        match probe {
+            Some(probe) if query.mean && nearest.found() => {
+                let (count, sum) = self.sums(&probe);
+                PointDistance {
+                    mean: probe.mean(count, sum),
+                    count,
+                    ..*nearest
+                }
+            }
+            _ => *nearest,
+        }
+    }
+
     fn node(&self, level: u32, i: u32, j: u32) -> &Node {
         let l = self.levels[level as usize];
         &self.nodes[l.offset + (j * l.w + i) as usize]

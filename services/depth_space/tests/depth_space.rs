@@ -493,6 +493,12 @@ fn fast_path_equals_reference_on_random_scenes() {
                 false,
                 &format!("scene {s} query {k}, no mean"),
             );
+            // The mean alone, given the nearest point, is the whole answer.
+            assert_eq!(
+                space.with_mean(&query, &space.query(&nearest_only)),
+                space.query(&query),
+                "scene {s} query {k}, mean given the nearest point"
+            );
             if s % 10 == 0 && k % 3 == 0 {
                 let (best, count) = brute_force(&cam, &data, &query);
                 assert_eq!(

@@ -758,7 +758,8 @@ impl DepthSpace {
         // Counts and column sums, left run, right run; count and Σ d_y of all pixels.
         let (mut nl, mut sl, mut nr, mut sr) = (0u64, 0u64, 0u64, 0u64);
         let (mut n, mut sy) = (0u32, 0.0);
-        let mut centre = [0.0; 3];
+        // Σ d_x of the pixels in P's column.
+        let mut centre_x = 0.0;
         for v in r.v0..=r.v1 {
             let b = p.slope_y(v);
             let dy = p.p.y - b * z;
@@ -774,30 +775,30 @@ impl DepthSpace {
             let h = (p.rho_sq - dy_sq).sqrt() * fz;
             let mut row_n = 0;
             if lo <= left_end {
-                let mut a = ((cu - h - 0.5) as i64 + 1).clamp(lo, left_end + 1);
-                while a > lo && within(a - 1) {
-                    a -= 1;
+                let mut start = ((cu - h - 0.5) as i64 + 1).clamp(lo, left_end + 1);
+                while start > lo && within(start - 1) {
+                    start -= 1;
                 }
-                while a <= left_end && !within(a) {
-                    a += 1;
+                while start <= left_end && !within(start) {
+                    start += 1;
                 }
-                if a <= left_end {
-                    let (e0, e1) = (at(a), at(left_end + 1));
+                if start <= left_end {
+                    let (e0, e1) = (at(start), at(left_end + 1));
                     nl += u64::from(e1[0] - e0[0]);
                     sl += u64::from(e1[1] - e0[1]);
                     row_n += e1[0] - e0[0];
                 }
             }
             if right_start <= hi {
-                let mut b = ((cu + h + 0.5) as i64).clamp(right_start - 1, hi);
-                while b < hi && within(b + 1) {
-                    b += 1;
+                let mut end = ((cu + h + 0.5) as i64).clamp(right_start - 1, hi);
+                while end < hi && within(end + 1) {
+                    end += 1;
                 }
-                while b >= right_start && !within(b) {
-                    b -= 1;
+                while end >= right_start && !within(end) {
+                    end -= 1;
                 }
-                if b >= right_start {
-                    let (e0, e1) = (at(right_start), at(b + 1));
+                if end >= right_start {
+                    let (e0, e1) = (at(right_start), at(end + 1));
                     nr += u64::from(e1[0] - e0[0]);
                     sr += u64::from(e1[1] - e0[1]);
                     row_n += e1[0] - e0[0];
@@ -807,7 +808,7 @@ impl DepthSpace {
                 let d = p.offset(p.slope_x(pc as u32), b, 0);
                 if norm_sq(&d) <= p.rho_sq {
                     row_n += 1;
-                    centre[0] += d[0];
+                    centre_x += d[0];
                 }
             }
             n += row_n;
@@ -818,7 +819,7 @@ impl DepthSpace {
         let (nl, nr) = (nl as f64, nr as f64);
         let runs = sl as f64 + sr as f64 + 0.5 * (nl - nr) - i.cx * (nl + nr);
         *count += n;
-        sum[0] += (nl + nr) * p.p.x - runs / i.fx * z + centre[0];
+        sum[0] += (nl + nr) * p.p.x - runs / i.fx * z + centre_x;
         sum[1] += sy;
     }
 
